@@ -200,7 +200,7 @@ def parity(inputs: dict, config=None) -> dict:
     a = run(inputs, "warp", config)
     b = run(inputs, "torch", config)
     N, H, W = a.masks.shape
-    pa = torch.zeros(N, H, W, 3, device=a.points.device)
+    pa = torch.zeros(N, H, W, 3, dtype=a.points.dtype, device=a.points.device)
     pb = torch.zeros_like(pa)
     pa[a.masks], pb[b.masks] = a.points, b.points
     both = a.masks & b.masks

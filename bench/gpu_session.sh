@@ -1,16 +1,30 @@
 #!/usr/bin/env bash
 # One GPU-machine session (after the warp install calls): CUDA parity of every Warp kernel,
-# the op microbenchmarks and the whole-model timings. Full logs go to $OUT; each part has a
-# time limit so the whole call ends inside the device tool's 10-minute limit.
+# the op microbenchmarks (both cost-volume kernel layouts, and the planar kernel's channel
+# chunk sizes) and the whole-model timings. Everything goes to $OUT/session.log plus a few
+# JSON files (the device tool returns at most 8 files); each part has a time limit so the
+# whole call ends inside the device tool's 10-minute limit.
 set -u
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
-timeout ${T_CHECK:-100} python3 bench/check_cuda.py > $OUT/check_cuda.log 2>&1; echo "check_cuda rc=$?"
-grep -E "MISMATCH|parity" $OUT/check_cuda.log
-timeout ${T_CV:-120} python3 -m bench.bench_ops --device cuda --ops cost_volume --cases dtu,train --reps 20 \
-  --json $OUT/ops_cv.json > $OUT/ops_cv.md 2> $OUT/ops_cv.err; echo "bench cost_volume rc=$?"
-timeout ${T_OPS:-90} python3 -m bench.bench_ops --device cuda --ops adia_hypotheses,depth_regression,fusion \
-  --cases dtu --reps 20 --json $OUT/ops_other.json > $OUT/ops_other.md 2> $OUT/ops_other.err; echo "bench others rc=$?"
-timeout ${T_PIPE:-120} python3 -m bench.bench_pipeline --device cuda > $OUT/pipeline.md 2> $OUT/pipeline.err; echo "bench_pipeline rc=$?"
-cat $OUT/ops_cv.md $OUT/ops_other.md $OUT/pipeline.md
+LOG=$OUT/session.log
+run() {  # run LIMIT_S NAME CMD...: log everything, print the exit status
+  local limit=$1 name=$2; shift 2
+  echo "=== $name: $*" >> $LOG
+  timeout "$limit" "$@" >> $LOG 2>&1; echo "$name rc=$?" | tee -a $LOG
+}
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $LOG
+run ${T_CHECK:-150} check_cuda python3 bench/check_cuda.py
+grep -E "MISMATCH|parity" $LOG
+run ${T_CV:-150} bench_cv_planar env ARAMVS_CV_LAYOUT=planar python3 -m bench.bench_ops --device cuda \
+  --ops cost_volume --cases dtu,train --reps 20 --json $OUT/ops_cv_planar.json
+run ${T_CV4:-90} bench_cv_vec4 env ARAMVS_CV_LAYOUT=vec4 python3 -m bench.bench_ops --device cuda \
+  --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 --json $OUT/ops_cv_vec4.json
+for c in 4 16; do
+  run ${T_CHUNK:-60} bench_cv_chunk$c env ARAMVS_CV_LAYOUT=planar ARAMVS_CV_CHUNK=$c python3 -m bench.bench_ops \
+    --device cuda --ops cost_volume --cases dtu-stage1,dtu-stage2,dtu-stage4 --backends warp --reps 20 \
+    --json $OUT/ops_cv_chunk$c.json
+done
+run ${T_PIPE:-150} bench_pipeline python3 -m bench.bench_pipeline --device cuda
+# the tables, last, for the call's output tail
+grep -E "^\||^device:|rc=" $LOG | grep -v "^| op | case\|^|---" | tail -60

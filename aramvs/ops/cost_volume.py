@@ -53,7 +53,8 @@ def homography_warp_variance(
         return _ref.homography_warp_variance(ref_feat, src_feats, ref_proj, src_projs, depth)
     rel = _ref.relative_projections(ref_proj, src_projs).to(ref_feat.dtype)
     rel = rel[:, :, :3, :].reshape(-1, 12).contiguous()
-    return torch.ops.aramvs.cost_volume(ref_feat.contiguous(), src_feats.contiguous(), rel, depth.contiguous())
+    return torch.ops.aramvs.cost_volume(ref_feat.contiguous(), src_feats.contiguous(), rel, depth.contiguous(),
+                                        _layout(ref_feat.device))
 
 
 def _validate(ref_feat, src_feats, ref_proj, src_projs, depth) -> None:
@@ -78,6 +79,22 @@ def _validate(ref_feat, src_feats, ref_proj, src_projs, depth) -> None:
 # ----------------------------------------------------------------------------- Warp glue
 
 _CHANNEL_BLOCK = 4
+LAYOUTS = ("planar", "vec4")
+# Kernel layout per device type, from bench/RESULTS.md; ARAMVS_CV_LAYOUT overrides (A/B runs).
+DEFAULT_LAYOUT = {"cpu": "vec4", "cuda": "planar"}
+
+
+def _layout(device: torch.device) -> str:
+    import os
+
+    env = os.environ.get("ARAMVS_CV_LAYOUT", "")
+    if env:
+        if env not in LAYOUTS:
+            from aramvs.errors import ConfigError
+
+            raise ConfigError(f"ARAMVS_CV_LAYOUT must be one of {LAYOUTS}, got {env!r}")
+        return env
+    return DEFAULT_LAYOUT.get(device.type, "planar")
 
 
 def _channels_last4(t: torch.Tensor) -> torch.Tensor:
@@ -157,13 +174,70 @@ def _launch_backward(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
     return g_ref, g_src, g_dep[:used].sum(0)
 
 
+def _launch_forward_planar(ref, src, rel, depth) -> torch.Tensor:
+    from aramvs.kernels import _launch
+    from aramvs.kernels import cost_volume_planar as k
+
+    B, C, H, W = ref.shape
+    V = src.shape[1]
+    D = depth.shape[1]
+    chunks = -(-C // k.CHUNK)
+    out = torch.empty(B, C, D, H, W, dtype=ref.dtype, device=ref.device)
+    a_ref = _launch.view(ref)
+    a_src = _launch.view(src, (B * V, C, H, W))
+    a_rel = _launch.view(rel)
+    a_dep = _launch.view(depth)
+    a_out = _launch.view(out, (B * C, D, H, W))
+
+    def tile(_i, lo, hi):
+        _launch.launch(k.cost_volume_fwd_planar, ((hi - lo) * B, D, H, W),
+                       [a_ref, a_src, a_rel, a_dep, V, C, hi - lo, lo], like=ref, outputs=[a_out])
+
+    _launch.run_tiles(tile, chunks, like=ref)
+    return out
+
+
+def _launch_backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth):
+    from aramvs.kernels import _launch
+    from aramvs.kernels import cost_volume_planar as k
+
+    B, C, H, W = ref.shape
+    V = src.shape[1]
+    D = depth.shape[1]
+    chunks = -(-C // k.CHUNK)
+    g_ref = torch.zeros_like(ref)
+    g_src = torch.zeros_like(src)
+    g_dep = torch.zeros((chunks, B, D, H, W) if want_depth else (1, 1, 1, 1, 1), dtype=depth.dtype,
+                        device=depth.device)
+    a = dict(
+        ref=_launch.view(ref), src=_launch.view(src, (B * V, C, H, W)), rel=_launch.view(rel),
+        dep=_launch.view(depth), grad=_launch.view(grad, (B * C, D, H, W)),
+        g_ref=_launch.view(g_ref), g_src=_launch.view(g_src, (B * V, C, H, W)),
+        g_dep=_launch.view(g_dep, (-1, g_dep.shape[2], g_dep.shape[3], g_dep.shape[4])),
+    )
+
+    def tile(_i, lo, hi):
+        _launch.launch(
+            k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], V, C, hi - lo, lo,
+             int(want_ref), int(want_src), int(want_depth)],
+            like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
+        )
+
+    _launch.run_tiles(tile, chunks, like=ref)
+    return g_ref, g_src, (g_dep.sum(0) if want_depth else torch.zeros_like(depth))
+
+
 @torch.library.custom_op("aramvs::cost_volume", mutates_args=())
-def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
+                    layout: str) -> torch.Tensor:
+    if layout == "planar":
+        return _launch_forward_planar(ref_feat, src_feats, rel, depth)
     return _launch_forward(ref_feat, src_feats, rel, depth)
 
 
 @_cost_volume_op.register_fake
-def _(ref_feat, src_feats, rel, depth):
+def _(ref_feat, src_feats, rel, depth, layout):
     B, C, H, W = ref_feat.shape
     return ref_feat.new_empty(B, C, depth.shape[1], H, W)
 
@@ -171,28 +245,31 @@ def _(ref_feat, src_feats, rel, depth):
 @torch.library.custom_op("aramvs::cost_volume_backward", mutates_args=())
 def _cost_volume_backward_op(
     grad: torch.Tensor, ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor,
-    depth: torch.Tensor, want_ref: bool, want_src: bool, want_depth: bool,
+    depth: torch.Tensor, want_ref: bool, want_src: bool, want_depth: bool, layout: str,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return _launch_backward(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+    fn = _launch_backward_planar if layout == "planar" else _launch_backward
+    return fn(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
 
 
 @_cost_volume_backward_op.register_fake
-def _(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth):
+def _(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout):
     return torch.empty_like(ref_feat), torch.empty_like(src_feats), torch.empty_like(depth)
 
 
 def _setup_context(ctx, inputs, output):
-    ref_feat, src_feats, rel, depth = inputs
+    ref_feat, src_feats, rel, depth, layout = inputs
     ctx.save_for_backward(ref_feat, src_feats, rel, depth)
+    ctx.layout = layout
 
 
 def _backward(ctx, grad):
     ref_feat, src_feats, rel, depth = ctx.saved_tensors
-    want_ref, want_src, _, want_depth = ctx.needs_input_grad
+    want_ref, want_src, _, want_depth, _ = ctx.needs_input_grad
     g_ref, g_src, g_dep = torch.ops.aramvs.cost_volume_backward(
-        grad.contiguous(), ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth)
+        grad.contiguous(), ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth),
+        ctx.layout,
     )
-    return (g_ref if want_ref else None, g_src if want_src else None, None, g_dep if want_depth else None)
+    return (g_ref if want_ref else None, g_src if want_src else None, None, g_dep if want_depth else None, None)
 
 
 _cost_volume_op.register_autograd(_backward, setup_context=_setup_context)

@@ -12,7 +12,15 @@ SMALL = [
     CostVolumeCase("b2v3", 2, 3, 6, 5, 12, 16, per_pixel=True),
     CostVolumeCase("b1v4c9", 1, 4, 9, 3, 10, 7, per_pixel=True),  # C not a multiple of 4
     CostVolumeCase("b3v2", 3, 2, 4, 6, 8, 13, per_pixel=False),
+    CostVolumeCase("b2v2c20", 2, 2, 20, 3, 9, 10, per_pixel=True),  # several planar chunks, the last partial
 ]
+
+
+@pytest.fixture(params=["vec4", "planar"])
+def layout(request, monkeypatch):
+    """Run a test with each Warp kernel layout (channels-last vec4: CPU default; planar: CUDA)."""
+    monkeypatch.setenv("ARAMVS_CV_LAYOUT", request.param)
+    return request.param
 
 
 def _both(inputs):
@@ -30,7 +38,7 @@ def _proj(K, E):
 class TestHomographyWarpVariance:
     @pytest.mark.parametrize("case", SMALL, ids=lambda c: c.name)
     @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-    def test_matches_twin_forward_backward(self, case, dtype):
+    def test_matches_twin_forward_backward(self, case, dtype, layout):
         seed = int(torch.randint(0, 2**31 - 1, ()).item())  # fresh inputs every run
         inputs = make_inputs(case, dtype=dtype, seed=seed, requires_grad=True)
         out_w, out_t = _both(inputs)
@@ -54,7 +62,7 @@ class TestHomographyWarpVariance:
         frac = inside.double().mean().item()
         assert 0.2 < frac < 0.98, frac
 
-    def test_gradcheck_warp_float64(self):
+    def test_gradcheck_warp_float64(self, layout):
         case = CostVolumeCase("gc", 1, 2, 3, 2, 5, 6, per_pixel=True)
         inputs = make_inputs(case, dtype=torch.float64, seed=11, requires_grad=True)
         rp, sp = inputs["ref_proj"], inputs["src_projs"]
@@ -64,18 +72,19 @@ class TestHomographyWarpVariance:
 
         assert torch.autograd.gradcheck(f, (inputs["ref_feat"], inputs["src_feats"], inputs["depth"]))
 
-    def test_opcheck_registration(self):
+    def test_opcheck_registration(self, layout):
         case = CostVolumeCase("oc", 1, 2, 5, 3, 6, 7, per_pixel=True)
         inp = make_inputs(case, dtype=torch.float64, seed=5)
         from aramvs.ops._cost_volume_torch import relative_projections
 
         rel = relative_projections(inp["ref_proj"], inp["src_projs"])[:, :, :3, :].reshape(-1, 12).contiguous()
-        args = (inp["ref_feat"].requires_grad_(), inp["src_feats"].requires_grad_(), rel, inp["depth"].requires_grad_())
+        args = (inp["ref_feat"].requires_grad_(), inp["src_feats"].requires_grad_(), rel, inp["depth"].requires_grad_(),
+                layout)
         torch.library.opcheck(torch.ops.aramvs.cost_volume.default, args,
                               test_utils=("test_schema", "test_autograd_registration", "test_faketensor"))
 
     @pytest.mark.parametrize("backend", ["warp", "torch"])
-    def test_identity_cameras_fronto_parallel(self, backend):
+    def test_identity_cameras_fronto_parallel(self, backend, layout):
         """All cameras identical: every view samples the same pixel at every depth."""
         B, V, C, D, H, W = 1, 3, 4, 3, 6, 8
         K = torch.tensor([[10.0, 0, 3.5], [0, 10.0, 2.5], [0, 0, 1]], dtype=torch.float64)
@@ -89,7 +98,7 @@ class TestHomographyWarpVariance:
             torch.testing.assert_close(out[:, :, d], expect, rtol=1e-10, atol=1e-10)
 
     @pytest.mark.parametrize("backend", ["warp", "torch"])
-    def test_pure_translation_integer_shift(self, backend):
+    def test_pure_translation_integer_shift(self, backend, layout):
         """Source shifted by baseline b: at depth f*b/k the warp is an exact k-pixel shift."""
         B, C, H, W, f, b, k = 1, 3, 5, 12, 20.0, 0.5, 2
         K = torch.tensor([[f, 0, 5.0], [0, f, 2.0], [0, 0, 1]], dtype=torch.float64)
@@ -109,7 +118,7 @@ class TestHomographyWarpVariance:
         torch.testing.assert_close(out[:, :, 0, :, 0], (ref[..., 0] / 2) ** 2, atol=1e-12, rtol=0)
 
     @pytest.mark.parametrize("backend", ["warp", "torch"])
-    def test_points_behind_source_contribute_zero(self, backend):
+    def test_points_behind_source_contribute_zero(self, backend, layout):
         B, C, H, W = 1, 2, 4, 5
         K = torch.tensor([[8.0, 0, 2.0], [0, 8.0, 1.5], [0, 0, 1]], dtype=torch.float64)
         Eback = torch.diag(torch.tensor([-1.0, 1.0, -1.0, 1.0], dtype=torch.float64))  # looks the other way
@@ -175,6 +184,23 @@ class TestHomographyWarpVariance:
         inputs["ref_proj"] = torch.zeros_like(inputs["ref_proj"])
         with pytest.raises(ValueError, match="ref_proj"):
             homography_warp_variance(**inputs)
+
+    def test_layouts_agree_and_partial_chunks(self, monkeypatch):
+        """Both kernel layouts give the same volume; only the requested gradients are built."""
+        inputs = make_inputs(SMALL[-1], dtype=torch.float64, seed=4, requires_grad=True)
+        outs = {}
+        for lay in ("vec4", "planar"):
+            monkeypatch.setenv("ARAMVS_CV_LAYOUT", lay)
+            out = homography_warp_variance(**inputs, backend="warp")
+            (gd,) = torch.autograd.grad(out.square().sum(), (inputs["depth"],))
+            outs[lay] = (out, gd)
+        for a, b in zip(outs["vec4"], outs["planar"]):
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+
+    def test_bad_layout_env(self, monkeypatch):
+        monkeypatch.setenv("ARAMVS_CV_LAYOUT", "nhwc")
+        with pytest.raises(ValueError, match="ARAMVS_CV_LAYOUT"):
+            homography_warp_variance(**self._good(), backend="warp")
 
     def test_bad_backend(self):
         with pytest.raises(ValueError, match="backend"):
