@@ -30,6 +30,9 @@ import warp as wp
 
 MIN_SOURCE_DEPTH = wp.constant(1.0e-6)
 
+# The backward is hand-written (above): no adjoint code (half the build time).
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def _project(rel: wp.array2d(dtype=Any), row: int, u: Any, v: Any, z: Any):

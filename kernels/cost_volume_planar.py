@@ -33,7 +33,10 @@ from typing import Any
 
 import warp as wp
 
-from .cost_volume import MIN_SOURCE_DEPTH, _inside, _project
+from .cost_volume import _inside, _project
+
+# The backward is hand-written (above): no adjoint code (half the build time).
+wp.set_module_options({"enable_backward": False})
 
 # Channels per thread (compile-time: the accumulators are unrolled into registers). 8 was
 # the fastest measured (bench/RESULTS.md); ARAMVS_CV_CHUNK (4, 8 or 16) is for tuning runs.
