@@ -23,8 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=int, default=12, help="views of the rendered scene")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="scene seed")
     p.add_argument("--checkpoint", default="bundled", help="model checkpoint ('bundled' = the shipped model)")
-    p.add_argument("--num-src", type=int, default=4)
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--num-src", type=int, default=4, help="source views per reference view (default 4)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
 

@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="depth: EPE/e1/e3 in depth intervals (BlendedMVS) or depth units")
     p.add_argument("--errors", default=None, help="depth: write signed error-map PNGs here")
     p.add_argument("--json", default=None, help="write the results as JSON")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
 

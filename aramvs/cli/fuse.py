@@ -17,16 +17,22 @@ from aramvs.cli._common import add_backend
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from aramvs.ops.fusion import FusionConfig
-
-    d = FusionConfig()
     p.add_argument("scene", nargs="?", default=None,
                    help="scene folder (pair.txt, cams/, images/); optional when --depth is an 'aramvs infer' output")
     p.add_argument("--depth", required=True, help="folder with depth_est/ and confidence/ (aramvs infer --out)")
     p.add_argument("--out", required=True, help="point cloud to write (.ply)")
     p.add_argument("--masks", default=None, help="folder for per-view kept-pixel masks (default: <out>_masks/)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out / mask files")
-    g = p.add_argument_group("consistency thresholds")
+    add_fusion_arguments(p.add_argument_group("consistency thresholds"))
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
+    add_backend(p)
+
+
+def add_fusion_arguments(g) -> None:
+    """The fusion thresholds (shared by 'aramvs fuse' and 'aramvs reconstruct')."""
+    from aramvs.ops.fusion import FusionConfig
+
+    d = FusionConfig()
     g.add_argument("--mode", choices=("standard", "dynamic"), default=d.mode,
                    help="standard (MVSNet-style fixed thresholds) or dynamic (D2HC-RMVSNet, used for Tanks and Temples)")
     g.add_argument("--conf", type=float, default=d.conf_threshold, help=f"photometric confidence threshold ({d.conf_threshold})")
@@ -40,8 +46,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-sources", type=int, default=d.max_sources, help=f"source views checked per reference ({d.max_sources})")
     g.add_argument("--average", choices=("points", "depth"), default=d.point_average,
                    help="fused point: mean of consistent 3D points, or the reference ray at the mean depth (MVSNet)")
-    p.add_argument("--no-progress", action="store_true")
-    add_backend(p)
 
 
 def fusion_config_from_args(args):

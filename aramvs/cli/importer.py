@@ -13,7 +13,7 @@ import argparse
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("kind", choices=("middlebury", "colmap"))
+    p.add_argument("kind", choices=("middlebury", "colmap"), help="source format: a Middlebury MVS folder or a COLMAP sparse model")
     p.add_argument("source", help="middlebury: the *_par.txt; colmap: the sparse model folder (.bin or .txt)")
     p.add_argument("--images", default=None, help="image folder (colmap: required; middlebury: default beside the par file)")
     p.add_argument("--out", required=True, help="new scene folder")

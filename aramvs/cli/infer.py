@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", default=None, help="only these reference views, e.g. 0,1,5 or 0-9 (default: all)")
     p.add_argument("--amp", choices=("off", "bf16"), default="off", help="bf16 autocast on CUDA")
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
 

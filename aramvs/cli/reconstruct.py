@@ -23,24 +23,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-src", type=int, default=4, help="source views per reference")
     p.add_argument("--max-size", type=int, default=None, help="resize so the longer side is at most this")
     p.add_argument("--planes", default=None, help="hypotheses per stage override (4 ints or a preset)")
-    p.add_argument("--confidence", choices=("final", "stage1"), default="final")
+    p.add_argument("--confidence", choices=("final", "stage1"), default="final",
+                   help="confidence map used by fusion: final stage (default) or stage 1")
     p.add_argument("--fscore-at", type=float, default=None, help="also precision/recall/F at this distance")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
-    g = p.add_argument_group("fusion")
-    from aramvs.ops.fusion import FusionConfig
+    from aramvs.cli.fuse import add_fusion_arguments
 
-    d = FusionConfig()
-    g.add_argument("--mode", choices=("standard", "dynamic"), default=d.mode)
-    g.add_argument("--conf", type=float, default=d.conf_threshold)
-    g.add_argument("--min-views", type=int, default=d.min_views)
-    g.add_argument("--reproj", type=float, default=d.reproj_error_px)
-    g.add_argument("--rel-depth", type=float, default=d.rel_depth_error)
-    g.add_argument("--dyn-levels", default=f"{d.dynamic_levels[0]},{d.dynamic_levels[1]}")
-    g.add_argument("--dist-base", type=float, default=d.dist_base)
-    g.add_argument("--rel-base", type=float, default=d.rel_diff_base)
-    g.add_argument("--max-sources", type=int, default=d.max_sources)
-    g.add_argument("--average", choices=("points", "depth"), default=d.point_average)
+    add_fusion_arguments(p.add_argument_group("fusion"))
 
 
 def run(args) -> int:

@@ -17,8 +17,9 @@ import argparse
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from aramvs.synth import PRESETS
 
-    p.add_argument("--preset", choices=PRESETS, default="dtu_ring")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", choices=PRESETS, default="dtu_ring",
+                   help="scene family: DTU-like object ring (default), indoor room, tiny test scene")
+    p.add_argument("--seed", type=int, default=0, help="scene seed: same seed, same scene (default 0)")
     p.add_argument("--out", required=True, help="new scene folder")
     p.add_argument("--size", default=None, help="image size WxH (e.g. 320x256; keeps the field of view)")
     p.add_argument("--views", type=int, default=None, help="number of views")
@@ -27,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--set ring_elevations_deg=[20,40]")
     p.add_argument("--device", default="cpu", help="Warp device for ray casting (cpu, cuda, cuda:N)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
 
 
 def parse_size(text: str) -> tuple[int, int]:
