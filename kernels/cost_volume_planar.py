@@ -17,14 +17,16 @@ system of a GPU:
   depth gradient of each chunk goes to its own plane of a [n_chunks * B, D, H, W] buffer
   (plain stores, summed over the chunks afterwards), so no atomics touch it.
 
-Layouts:
-    ref      [B, C, H, W]
-    src      [B * V, C, H, W]
+Layouts (feature and output arrays are flat 1-d views of contiguous tensors, so that each
+load costs one add on a per-tap base offset instead of a 4-index address computation):
+    ref      [B, C, H, W]         flat
+    src      [B * V, C, H, W]     flat
     rel      [B * V, 12]          rows 0..2 of the 4x4 map ref (u z, v z, z, 1) -> source
     depth    [B, D, H, W]
-    out      [B * C, D, H, W]
+    out      [B * C, D, H, W]     flat
     launch   (n * B, D, H, W) for chunks [chunk0, chunk0 + n): CPU launches are tiled over
              chunk ranges from several threads, with disjoint outputs.
+Flat indices are 32-bit: the glue refuses tensors of 2**31 elements or more.
 """
 from __future__ import annotations
 
@@ -47,7 +49,12 @@ if CHUNK not in (4, 8, 16):
 
 @wp.func
 def _taps(sx: Any, sy: Any, H: int, W: int):
-    """Clamped tap coordinates and the four bilinear weights (zero for taps outside)."""
+    """Flat in-plane offsets of the four taps (clamped) and their bilinear factors.
+
+    Returns o00, o10, o01, o11 (offsets y * W + x of the taps, clamped into the image),
+    ax, ay (fractions) and kx0, kx1, ky0, ky1 (1 where the tap column / row is inside, else
+    0): a tap outside the image reads a clamped pixel with weight zero.
+    """
     one = type(sx)(1.0)
     zero = type(sx)(0.0)
     fx = wp.floor(sx)
@@ -62,37 +69,40 @@ def _taps(sx: Any, sy: Any, H: int, W: int):
     ky1 = wp.where(y0 + 1 < H, one, zero)
     xa = wp.max(x0, 0)
     xb = wp.min(x0 + 1, W - 1)
-    ya = wp.max(y0, 0)
-    yb = wp.min(y0 + 1, H - 1)
-    return xa, xb, ya, yb, ax, ay, kx0, kx1, ky0, ky1
+    ya = wp.max(y0, 0) * W
+    yb = wp.min(y0 + 1, H - 1) * W
+    return ya + xa, ya + xb, yb + xa, yb + xb, ax, ay, kx0, kx1, ky0, ky1
 
 
 @wp.func
-def _scatter_chunk(grad: wp.array4d(dtype=Any), row: int, c0: int, C: int, xx: int, yy: int, coef: Any, w: Any):
-    """grad[row, c0 + i, yy, xx] += coef[i] * w for the chunk's channels (none if w == 0)."""
+def _scatter_chunk(grad: wp.array(dtype=Any), base: int, HW: int, c0: int, C: int, coef: Any, w: Any):
+    """grad[base + i * HW] += coef[i] * w for the chunk's channels (nothing if w == 0)."""
     if w != type(w)(0.0):
         for i in range(CHUNK):
             if c0 + i < C:
-                wp.atomic_add(grad, row, c0 + i, yy, xx, coef[i] * w)
+                wp.atomic_add(grad, base + i * HW, coef[i] * w)
 
 
 @wp.kernel
 def cost_volume_fwd_planar(
-    ref: wp.array4d(dtype=Any),
-    src: wp.array4d(dtype=Any),
+    ref: wp.array(dtype=Any),
+    src: wp.array(dtype=Any),
     rel: wp.array2d(dtype=Any),
     depth: wp.array4d(dtype=Any),
     V: int,
     C: int,
     n: int,
     chunk0: int,
-    out: wp.array4d(dtype=Any),
+    out: wp.array(dtype=Any),
 ):
     kb, d, y, x = wp.tid()
-    b = kb % ref.shape[0]
-    c0 = (chunk0 + kb // ref.shape[0]) * CHUNK
-    H = ref.shape[2]
-    W = ref.shape[3]
+    B = depth.shape[0]
+    D = depth.shape[1]
+    H = depth.shape[2]
+    W = depth.shape[3]
+    HW = H * W
+    b = kb % B
+    c0 = (chunk0 + kb // B) * CHUNK
     z = depth[b, d, y, x]
     zero = type(z)(0.0)
     one = type(z)(1.0)
@@ -101,41 +111,43 @@ def cost_volume_fwd_planar(
     inv_n = one / type(z)(float(V + 1))
     s = wp.vector(zero, length=CHUNK)
     q = wp.vector(zero, length=CHUNK)
+    pix = y * W + x
+    rbase = (b * C + c0) * HW + pix
     for i in range(CHUNK):
         if c0 + i < C:
-            r = ref[b, c0 + i, y, x]
+            r = ref[rbase + i * HW]
             s[i] = r
             q[i] = r * r
     for j in range(V):
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            xa, xb, ya, yb, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
             w00 = (one - ax) * (one - ay) * kx0 * ky0
             w10 = ax * (one - ay) * kx1 * ky0
             w01 = (one - ax) * ay * kx0 * ky1
             w11 = ax * ay * kx1 * ky1
+            base = (row * C + c0) * HW
             for i in range(CHUNK):
-                c = c0 + i
-                if c < C:
-                    f = (w00 * src[row, c, ya, xa] + w10 * src[row, c, ya, xb]
-                         + w01 * src[row, c, yb, xa] + w11 * src[row, c, yb, xb])
+                if c0 + i < C:
+                    o = base + i * HW
+                    f = w00 * src[o + o00] + w10 * src[o + o10] + w01 * src[o + o01] + w11 * src[o + o11]
                     s[i] = s[i] + f
                     q[i] = q[i] + f * f
+    obase = ((b * C + c0) * D + d) * HW + pix
     for i in range(CHUNK):
-        c = c0 + i
-        if c < C:
+        if c0 + i < C:
             m = s[i] * inv_n
-            out[b * C + c, d, y, x] = q[i] * inv_n - m * m
+            out[obase + i * D * HW] = q[i] * inv_n - m * m
 
 
 @wp.kernel
 def cost_volume_bwd_planar(
-    ref: wp.array4d(dtype=Any),
-    src: wp.array4d(dtype=Any),
+    ref: wp.array(dtype=Any),
+    src: wp.array(dtype=Any),
     rel: wp.array2d(dtype=Any),
     depth: wp.array4d(dtype=Any),
-    grad_out: wp.array4d(dtype=Any),
+    grad_out: wp.array(dtype=Any),
     V: int,
     C: int,
     n: int,
@@ -143,8 +155,8 @@ def cost_volume_bwd_planar(
     want_ref: int,
     want_src: int,
     want_depth: int,
-    grad_ref: wp.array4d(dtype=Any),
-    grad_src: wp.array4d(dtype=Any),
+    grad_ref: wp.array(dtype=Any),
+    grad_src: wp.array(dtype=Any),
     grad_depth: wp.array4d(dtype=Any),
 ):
     """Gradients of the chunk's channels; grad_depth [n_chunks * B, D, H, W] gets its plane.
@@ -154,12 +166,14 @@ def cost_volume_bwd_planar(
     grad_depth[chunk * B + b] is stored.
     """
     kb, d, y, x = wp.tid()
-    B = ref.shape[0]
+    B = depth.shape[0]
+    D = depth.shape[1]
+    H = depth.shape[2]
+    W = depth.shape[3]
+    HW = H * W
     b = kb % B
     chunk = chunk0 + kb // B
     c0 = chunk * CHUNK
-    H = ref.shape[2]
-    W = ref.shape[3]
     z = depth[b, d, y, x]
     zero = type(z)(0.0)
     one = type(z)(1.0)
@@ -167,48 +181,51 @@ def cost_volume_bwd_planar(
     v = type(z)(float(y))
     inv_n = one / type(z)(float(V + 1))
     two_n = type(z)(2.0) * inv_n
+    pix = y * W + x
+    rbase = (b * C + c0) * HW + pix
+    gbase = ((b * C + c0) * D + d) * HW + pix
     r = wp.vector(zero, length=CHUNK)
     g = wp.vector(zero, length=CHUNK)
-    for i in range(CHUNK):
-        if c0 + i < C:
-            r[i] = ref[b, c0 + i, y, x]
-            g[i] = grad_out[b * C + c0 + i, d, y, x] * two_n
     s = wp.vector(zero, length=CHUNK)
     for i in range(CHUNK):
-        s[i] = r[i]
+        if c0 + i < C:
+            r[i] = ref[rbase + i * HW]
+            s[i] = r[i]
+            g[i] = grad_out[gbase + i * D * HW] * two_n
     for j in range(V):
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            xa, xb, ya, yb, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
             w00 = (one - ax) * (one - ay) * kx0 * ky0
             w10 = ax * (one - ay) * kx1 * ky0
             w01 = (one - ax) * ay * kx0 * ky1
             w11 = ax * ay * kx1 * ky1
+            base = (row * C + c0) * HW
             for i in range(CHUNK):
-                c = c0 + i
-                if c < C:
-                    s[i] = s[i] + (w00 * src[row, c, ya, xa] + w10 * src[row, c, ya, xb]
-                                   + w01 * src[row, c, yb, xa] + w11 * src[row, c, yb, xb])
+                if c0 + i < C:
+                    o = base + i * HW
+                    s[i] = s[i] + (w00 * src[o + o00] + w10 * src[o + o10] + w01 * src[o + o01] + w11 * src[o + o11])
     m = s * inv_n
     if want_ref != 0:
         for i in range(CHUNK):
             if c0 + i < C:
-                wp.atomic_add(grad_ref, b, c0 + i, y, x, g[i] * (r[i] - m[i]))
+                wp.atomic_add(grad_ref, rbase + i * HW, g[i] * (r[i] - m[i]))
     gz = zero
     for j in range(V):
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            xa, xb, ya, yb, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            base = (row * C + c0) * HW
             coef = wp.vector(zero, length=CHUNK)
             for i in range(CHUNK):
-                c = c0 + i
-                if c < C:
-                    f00 = src[row, c, ya, xa] * kx0 * ky0
-                    f10 = src[row, c, ya, xb] * kx1 * ky0
-                    f01 = src[row, c, yb, xa] * kx0 * ky1
-                    f11 = src[row, c, yb, xb] * kx1 * ky1
+                if c0 + i < C:
+                    o = base + i * HW
+                    f00 = src[o + o00] * kx0 * ky0
+                    f10 = src[o + o10] * kx1 * ky0
+                    f01 = src[o + o01] * kx0 * ky1
+                    f11 = src[o + o11] * kx1 * ky1
                     top = f00 + (f10 - f00) * ax
                     bot = f01 + (f11 - f01) * ax
                     f = top + (bot - top) * ay
@@ -218,23 +235,24 @@ def cost_volume_bwd_planar(
                     coef[i] = k
                     gz += k * (dfdx * dxdz + dfdy * dydz)
             if want_src != 0:
-                _scatter_chunk(grad_src, row, c0, C, xa, ya, coef, (one - ax) * (one - ay) * kx0 * ky0)
-                _scatter_chunk(grad_src, row, c0, C, xb, ya, coef, ax * (one - ay) * kx1 * ky0)
-                _scatter_chunk(grad_src, row, c0, C, xa, yb, coef, (one - ax) * ay * kx0 * ky1)
-                _scatter_chunk(grad_src, row, c0, C, xb, yb, coef, ax * ay * kx1 * ky1)
+                _scatter_chunk(grad_src, base + o00, HW, c0, C, coef, (one - ax) * (one - ay) * kx0 * ky0)
+                _scatter_chunk(grad_src, base + o10, HW, c0, C, coef, ax * (one - ay) * kx1 * ky0)
+                _scatter_chunk(grad_src, base + o01, HW, c0, C, coef, (one - ax) * ay * kx0 * ky1)
+                _scatter_chunk(grad_src, base + o11, HW, c0, C, coef, ax * ay * kx1 * ky1)
     if want_depth != 0:
         grad_depth[chunk * B + b, d, y, x] = gz
 
 
 def _declare_overloads() -> None:
     for dt in (wp.float32, wp.float64):
+        a1 = wp.array(dtype=dt)
         a4 = wp.array4d(dtype=dt)
         a2 = wp.array2d(dtype=dt)
-        wp.overload(cost_volume_fwd_planar, {"ref": a4, "src": a4, "rel": a2, "depth": a4, "out": a4})
+        wp.overload(cost_volume_fwd_planar, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "out": a1})
         wp.overload(
             cost_volume_bwd_planar,
-            {"ref": a4, "src": a4, "rel": a2, "depth": a4, "grad_out": a4,
-             "grad_ref": a4, "grad_src": a4, "grad_depth": a4},
+            {"ref": a1, "src": a1, "rel": a2, "depth": a4, "grad_out": a1,
+             "grad_ref": a1, "grad_src": a1, "grad_depth": a4},
         )
 
 

@@ -174,6 +174,19 @@ def _launch_backward(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
     return g_ref, g_src, g_dep[:used].sum(0)
 
 
+_MAX_FLAT = 2**31 - 1  # the planar kernels index flat arrays with 32-bit ints
+
+
+def _flat(t: torch.Tensor, name: str):
+    from aramvs.kernels import _launch
+
+    if t.numel() > _MAX_FLAT:
+        raise ValueError(f"{name} has {t.numel()} elements, more than the planar cost-volume kernel's 32-bit "
+                         f"indices allow ({_MAX_FLAT}); use smaller images or fewer hypotheses, or set "
+                         f"ARAMVS_CV_LAYOUT=vec4")
+    return _launch.view(t, (t.numel(),))
+
+
 def _launch_forward_planar(ref, src, rel, depth) -> torch.Tensor:
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume_planar as k
@@ -183,11 +196,9 @@ def _launch_forward_planar(ref, src, rel, depth) -> torch.Tensor:
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
     out = torch.empty(B, C, D, H, W, dtype=ref.dtype, device=ref.device)
-    a_ref = _launch.view(ref)
-    a_src = _launch.view(src, (B * V, C, H, W))
+    a_ref, a_src, a_out = _flat(ref, "ref_feat"), _flat(src, "src_feats"), _flat(out, "the cost volume")
     a_rel = _launch.view(rel)
     a_dep = _launch.view(depth)
-    a_out = _launch.view(out, (B * C, D, H, W))
 
     def tile(_i, lo, hi):
         _launch.launch(k.cost_volume_fwd_planar, ((hi - lo) * B, D, H, W),
@@ -202,30 +213,27 @@ def _launch_backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want
     from aramvs.kernels import cost_volume_planar as k
 
     B, C, H, W = ref.shape
-    V = src.shape[1]
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
     g_ref = torch.zeros_like(ref)
     g_src = torch.zeros_like(src)
-    g_dep = torch.zeros((chunks, B, D, H, W) if want_depth else (1, 1, 1, 1, 1), dtype=depth.dtype,
+    g_dep = torch.zeros((chunks * B, D, H, W) if want_depth else (1, 1, 1, 1), dtype=depth.dtype,
                         device=depth.device)
-    a = dict(
-        ref=_launch.view(ref), src=_launch.view(src, (B * V, C, H, W)), rel=_launch.view(rel),
-        dep=_launch.view(depth), grad=_launch.view(grad, (B * C, D, H, W)),
-        g_ref=_launch.view(g_ref), g_src=_launch.view(g_src, (B * V, C, H, W)),
-        g_dep=_launch.view(g_dep, (-1, g_dep.shape[2], g_dep.shape[3], g_dep.shape[4])),
-    )
+    a = dict(ref=_flat(ref, "ref_feat"), src=_flat(src, "src_feats"), rel=_launch.view(rel),
+             dep=_launch.view(depth), grad=_flat(grad, "the cost-volume gradient"),
+             g_ref=_flat(g_ref, "ref_feat"), g_src=_flat(g_src, "src_feats"), g_dep=_launch.view(g_dep))
 
     def tile(_i, lo, hi):
         _launch.launch(
             k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
-            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], V, C, hi - lo, lo,
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, hi - lo, lo,
              int(want_ref), int(want_src), int(want_depth)],
             like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
         )
 
     _launch.run_tiles(tile, chunks, like=ref)
-    return g_ref, g_src, (g_dep.sum(0) if want_depth else torch.zeros_like(depth))
+    g_dep = g_dep.view(chunks, B, D, H, W).sum(0) if want_depth else torch.zeros_like(depth)
+    return g_ref, g_src, g_dep
 
 
 @torch.library.custom_op("aramvs::cost_volume", mutates_args=())
