@@ -18,11 +18,11 @@ run ${T_CHECK:-150} check_cuda python3 bench/check_cuda.py
 grep -E "MISMATCH|parity" $LOG
 run ${T_CV:-150} bench_cv_planar env ARAMVS_CV_LAYOUT=planar python3 -m bench.bench_ops --device cuda \
   --ops cost_volume --cases dtu,train --reps 20 --json $OUT/ops_cv_planar.json
-run ${T_CV4:-90} bench_cv_vec4 env ARAMVS_CV_LAYOUT=vec4 python3 -m bench.bench_ops --device cuda \
-  --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 --json $OUT/ops_cv_vec4.json
-for c in 4 16; do
+[ -n "${WITH_VEC4:-}" ] && run ${T_CV4:-90} bench_cv_vec4 env ARAMVS_CV_LAYOUT=vec4 python3 -m bench.bench_ops \
+  --device cuda --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 --json $OUT/ops_cv_vec4.json
+for c in ${CHUNKS:-16}; do
   run ${T_CHUNK:-60} bench_cv_chunk$c env ARAMVS_CV_LAYOUT=planar ARAMVS_CV_CHUNK=$c python3 -m bench.bench_ops \
-    --device cuda --ops cost_volume --cases dtu-stage1,dtu-stage2,dtu-stage4 --backends warp --reps 20 \
+    --device cuda --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 \
     --json $OUT/ops_cv_chunk$c.json
 done
 run ${T_PIPE:-150} bench_pipeline python3 -m bench.bench_pipeline --device cuda
