@@ -14,13 +14,13 @@ run() {  # run LIMIT_S NAME CMD...: log everything, print the exit status
   timeout "$limit" "$@" >> $LOG 2>&1; echo "$name rc=$?" | tee -a $LOG
 }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $LOG
-run ${T_CHECK:-150} check_cuda python3 bench/check_cuda.py
+run ${T_CHECK:-120} check_cuda python3 bench/check_cuda.py --cases ${CHECK_CASES:-2}
 grep -E "MISMATCH|parity" $LOG
 run ${T_CV:-150} bench_cv_planar env ARAMVS_CV_LAYOUT=planar python3 -m bench.bench_ops --device cuda \
   --ops cost_volume --cases dtu,train --reps 20 --json $OUT/ops_cv_planar.json
 [ -n "${WITH_VEC4:-}" ] && run ${T_CV4:-90} bench_cv_vec4 env ARAMVS_CV_LAYOUT=vec4 python3 -m bench.bench_ops \
   --device cuda --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 --json $OUT/ops_cv_vec4.json
-for c in ${CHUNKS:-16}; do
+for c in ${CHUNKS:-}; do
   run ${T_CHUNK:-60} bench_cv_chunk$c env ARAMVS_CV_LAYOUT=planar ARAMVS_CV_CHUNK=$c python3 -m bench.bench_ops \
     --device cuda --ops cost_volume --cases dtu-stage2,dtu-stage4 --backends warp --reps 20 \
     --json $OUT/ops_cv_chunk$c.json
