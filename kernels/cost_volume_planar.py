@@ -40,8 +40,9 @@ from .cost_volume import _inside, _project
 # The backward is hand-written (above): no adjoint code (half the build time).
 wp.set_module_options({"enable_backward": False})
 
-# Channels per thread (compile-time: the accumulators are unrolled into registers). 8 was
-# the fastest measured (bench/RESULTS.md); ARAMVS_CV_CHUNK (4, 8 or 16) is for tuning runs.
+# Channels per thread (compile-time: the accumulators are unrolled into registers). 8 is
+# a first choice that has not been swept on a GPU yet: ARAMVS_CV_CHUNK (4, 8 or 16) selects
+# another at import, for tuning runs (bench/gpu_session.sh with CHUNKS="4 16").
 CHUNK = int(os.environ.get("ARAMVS_CV_CHUNK", "8"))
 if CHUNK not in (4, 8, 16):
     raise ValueError(f"ARAMVS_CV_CHUNK must be 4, 8 or 16, got {CHUNK}")
