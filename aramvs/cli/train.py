@@ -99,7 +99,9 @@ def run(args) -> int:
                                   f"state); start a new run, e.g. with --init {path}")
         unknown = sorted(set(stored) - names)
         if unknown:
-            raise CheckpointError(f"{path}: stored training settings this version does not know: {unknown}")
+            raise CheckpointError(f"{path}: stored training settings this version does not know: {unknown} "
+                                  f"(written by another aramvs version); resuming could change the run, so it "
+                                  f"is refused. To keep the weights, start a new run with --init {path}")
         stored = dict(stored, out_dir=args.out, device=args.device, progress=not args.no_progress,
                       num_workers=args.workers)
         if args.max_steps is not None:

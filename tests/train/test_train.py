@@ -118,6 +118,18 @@ class TestTrainLoop:
         assert cli(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "r"), *TINY]) == 2
         assert "does not exist" in capsys.readouterr().err
 
+    def test_resume_refuses_settings_from_another_version(self, scene, tmp_path, capsys):
+        from aramvs.checkpoint import save_checkpoint
+
+        run = tmp_path / "run"
+        assert cli(["train", "--data", str(scene), "--out", str(run), "--max-steps", "1", *TINY]) == 0
+        ck = load_checkpoint(run / "ckpt" / "last.pt")
+        ck["train_config"] = dict(ck["train_config"], warmup_steps=100)  # a setting this version lacks
+        save_checkpoint(run / "ckpt" / "last.pt", {k: v for k, v in ck.items() if not k.startswith("_")})
+        assert cli(["train", "--out", str(run), "--resume", "--max-steps", "2", "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert "warmup_steps" in err and "--init" in err
+
     def test_untrusted_checkpoint_is_refused(self, scene, tmp_path, capsys):
         bad = tmp_path / "evil.pt"
 
