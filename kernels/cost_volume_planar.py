@@ -84,6 +84,31 @@ def _scatter_chunk(grad: wp.array(dtype=Any), base: int, HW: int, c0: int, C: in
                 wp.atomic_add(grad, base + i * HW, coef[i] * w)
 
 
+@wp.func
+def _sum_views(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: int, C: int, c0: int,
+               u: Any, v: Any, z: Any, H: int, W: int, s: Any, q: Any):
+    """s += the chunk's bilinear samples in the V source views, q += their squares."""
+    one = type(z)(1.0)
+    HW = H * W
+    for j in range(V):
+        row = b * V + j
+        sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
+        if _inside(sx, sy, p2, W, H):
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            w00 = (one - ax) * (one - ay) * kx0 * ky0
+            w10 = ax * (one - ay) * kx1 * ky0
+            w01 = (one - ax) * ay * kx0 * ky1
+            w11 = ax * ay * kx1 * ky1
+            base = (row * C + c0) * HW
+            for i in range(CHUNK):
+                if c0 + i < C:
+                    o = base + i * HW
+                    f = w00 * src[o + o00] + w10 * src[o + o10] + w01 * src[o + o01] + w11 * src[o + o11]
+                    s[i] = s[i] + f
+                    q[i] = q[i] + f * f
+    return s, q
+
+
 @wp.kernel
 def cost_volume_fwd_planar(
     ref: wp.array(dtype=Any),
@@ -119,22 +144,7 @@ def cost_volume_fwd_planar(
             r = ref[rbase + i * HW]
             s[i] = r
             q[i] = r * r
-    for j in range(V):
-        row = b * V + j
-        sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
-        if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
-            w00 = (one - ax) * (one - ay) * kx0 * ky0
-            w10 = ax * (one - ay) * kx1 * ky0
-            w01 = (one - ax) * ay * kx0 * ky1
-            w11 = ax * ay * kx1 * ky1
-            base = (row * C + c0) * HW
-            for i in range(CHUNK):
-                if c0 + i < C:
-                    o = base + i * HW
-                    f = w00 * src[o + o00] + w10 * src[o + o10] + w01 * src[o + o01] + w11 * src[o + o11]
-                    s[i] = s[i] + f
-                    q[i] = q[i] + f * f
+    s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
     obase = ((b * C + c0) * D + d) * HW + pix
     for i in range(CHUNK):
         if c0 + i < C:
@@ -188,25 +198,13 @@ def cost_volume_bwd_planar(
     r = wp.vector(zero, length=CHUNK)
     g = wp.vector(zero, length=CHUNK)
     s = wp.vector(zero, length=CHUNK)
+    q = wp.vector(zero, length=CHUNK)  # unused here (dead code once inlined)
     for i in range(CHUNK):
         if c0 + i < C:
             r[i] = ref[rbase + i * HW]
             s[i] = r[i]
             g[i] = grad_out[gbase + i * D * HW] * two_n
-    for j in range(V):
-        row = b * V + j
-        sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
-        if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
-            w00 = (one - ax) * (one - ay) * kx0 * ky0
-            w10 = ax * (one - ay) * kx1 * ky0
-            w01 = (one - ax) * ay * kx0 * ky1
-            w11 = ax * ay * kx1 * ky1
-            base = (row * C + c0) * HW
-            for i in range(CHUNK):
-                if c0 + i < C:
-                    o = base + i * HW
-                    s[i] = s[i] + (w00 * src[o + o00] + w10 * src[o + o10] + w01 * src[o + o01] + w11 * src[o + o11])
+    s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
     m = s * inv_n
     if want_ref != 0:
         for i in range(CHUNK):
