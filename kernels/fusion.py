@@ -76,6 +76,30 @@ def _bilinear_depth(depth: wp.array3d(dtype=Any), s: int, us: Any, vs: Any, H: i
     return val
 
 
+@wp.func
+def _affine(M: wp.array3d(dtype=Any), i: int, x: Any, y: Any, z: Any):
+    """Rows 0..2 of the 4x4 (or 3x4) matrix M[i] applied to (x, y, z, 1)."""
+    return (M[i, 0, 0] * x + M[i, 0, 1] * y + M[i, 0, 2] * z + M[i, 0, 3],
+            M[i, 1, 0] * x + M[i, 1, 1] * y + M[i, 1, 2] * z + M[i, 1, 3],
+            M[i, 2, 0] * x + M[i, 2, 1] * y + M[i, 2, 2] * z + M[i, 2, 3])
+
+
+@wp.func
+def _linear(M: wp.array3d(dtype=Any), i: int, x: Any, y: Any, z: Any):
+    """The 3x3 matrix M[i] applied to (x, y, z)."""
+    return (M[i, 0, 0] * x + M[i, 0, 1] * y + M[i, 0, 2] * z,
+            M[i, 1, 0] * x + M[i, 1, 1] * y + M[i, 1, 2] * z,
+            M[i, 2, 0] * x + M[i, 2, 1] * y + M[i, 2, 2] * z)
+
+
+@wp.func
+def _back_project(Kinv: wp.array3d(dtype=Any), i: int, u: Any, v: Any, d: Any):
+    """Camera-frame point of pixel (u, v) at depth d: (Kinv[i] @ (u, v, 1)) * d."""
+    return ((Kinv[i, 0, 0] * u + Kinv[i, 0, 1] * v + Kinv[i, 0, 2]) * d,
+            (Kinv[i, 1, 0] * u + Kinv[i, 1, 1] * v + Kinv[i, 1, 2]) * d,
+            (Kinv[i, 2, 0] * u + Kinv[i, 2, 1] * v + Kinv[i, 2, 2]) * d)
+
+
 @wp.kernel
 def fusion_consistency(
     depth: wp.array3d(dtype=Any),
@@ -123,9 +147,7 @@ def fusion_consistency(
     Wm1 = type(d)(float(W - 1))
     Hm1 = type(d)(float(H - 1))
     # the reference point in the reference camera
-    xr = (Kinv[n, 0, 0] * u + Kinv[n, 0, 1] * v + Kinv[n, 0, 2]) * d
-    yr = (Kinv[n, 1, 0] * u + Kinv[n, 1, 1] * v + Kinv[n, 1, 2]) * d
-    zr = (Kinv[n, 2, 0] * u + Kinv[n, 2, 1] * v + Kinv[n, 2, 2]) * d
+    xr, yr, zr = _back_project(Kinv, n, u, v, d)
     sx = xr
     sy = yr
     sz = zr
@@ -137,14 +159,10 @@ def fusion_consistency(
         if s < 0:
             continue
         row = n * S + k
-        xs = rel[row, 0, 0] * xr + rel[row, 0, 1] * yr + rel[row, 0, 2] * zr + rel[row, 0, 3]
-        ys = rel[row, 1, 0] * xr + rel[row, 1, 1] * yr + rel[row, 1, 2] * zr + rel[row, 1, 3]
-        zs = rel[row, 2, 0] * xr + rel[row, 2, 1] * yr + rel[row, 2, 2] * zr + rel[row, 2, 3]
+        xs, ys, zs = _affine(rel, row, xr, yr, zr)
         if not (zs > zero):
             continue
-        pu = K[s, 0, 0] * xs + K[s, 0, 1] * ys + K[s, 0, 2] * zs
-        pv = K[s, 1, 0] * xs + K[s, 1, 1] * ys + K[s, 1, 2] * zs
-        pz = K[s, 2, 0] * xs + K[s, 2, 1] * ys + K[s, 2, 2] * zs
+        pu, pv, pz = _linear(K, s, xs, ys, zs)
         if not (pz > zero):
             continue
         us = pu / pz
@@ -155,17 +173,11 @@ def fusion_consistency(
         if not (ds > zero):
             continue
         # the source point, back in the reference camera
-        xs2 = (Kinv[s, 0, 0] * us + Kinv[s, 0, 1] * vs + Kinv[s, 0, 2]) * ds
-        ys2 = (Kinv[s, 1, 0] * us + Kinv[s, 1, 1] * vs + Kinv[s, 1, 2]) * ds
-        zs2 = (Kinv[s, 2, 0] * us + Kinv[s, 2, 1] * vs + Kinv[s, 2, 2]) * ds
-        xb = rel_inv[row, 0, 0] * xs2 + rel_inv[row, 0, 1] * ys2 + rel_inv[row, 0, 2] * zs2 + rel_inv[row, 0, 3]
-        yb = rel_inv[row, 1, 0] * xs2 + rel_inv[row, 1, 1] * ys2 + rel_inv[row, 1, 2] * zs2 + rel_inv[row, 1, 3]
-        zb = rel_inv[row, 2, 0] * xs2 + rel_inv[row, 2, 1] * ys2 + rel_inv[row, 2, 2] * zs2 + rel_inv[row, 2, 3]
+        xs2, ys2, zs2 = _back_project(Kinv, s, us, vs, ds)
+        xb, yb, zb = _affine(rel_inv, row, xs2, ys2, zs2)
         if not (zb > zero):
             continue
-        qu = K[n, 0, 0] * xb + K[n, 0, 1] * yb + K[n, 0, 2] * zb
-        qv = K[n, 1, 0] * xb + K[n, 1, 1] * yb + K[n, 1, 2] * zb
-        qz = K[n, 2, 0] * xb + K[n, 2, 1] * yb + K[n, 2, 2] * zb
+        qu, qv, qz = _linear(K, n, xb, yb, zb)
         if not (qz > zero):
             continue
         du = qu / qz - u
@@ -206,12 +218,11 @@ def fusion_consistency(
     pz3 = sz * inv
     if average == 1:
         dm = sd * inv
-        px = (Kinv[n, 0, 0] * u + Kinv[n, 0, 1] * v + Kinv[n, 0, 2]) * dm
-        py = (Kinv[n, 1, 0] * u + Kinv[n, 1, 1] * v + Kinv[n, 1, 2]) * dm
-        pz3 = (Kinv[n, 2, 0] * u + Kinv[n, 2, 1] * v + Kinv[n, 2, 2]) * dm
-    for j in range(3):
-        points[m, y, x, j] = (cam_to_world[n, j, 0] * px + cam_to_world[n, j, 1] * py
-                              + cam_to_world[n, j, 2] * pz3 + cam_to_world[n, j, 3])
+        px, py, pz3 = _back_project(Kinv, n, u, v, dm)
+    wx, wy, wz = _affine(cam_to_world, n, px, py, pz3)
+    points[m, y, x, 0] = wx
+    points[m, y, x, 1] = wy
+    points[m, y, x, 2] = wz
     f = int(4)
     if conf[n, y, x] > conf_thr:
         f = f + 1
