@@ -1,7 +1,7 @@
-"""Fixtures of the data tests: the real sample data and a seeded random generator."""
+"""Fixtures of the data tests: a seeded random generator (the real sample data fixture,
+``shared_data``, is in tests/conftest.py)."""
 from __future__ import annotations
 
-import os
 import sys
 import zlib
 from pathlib import Path
@@ -12,21 +12,6 @@ import pytest
 HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))  # for _datafixtures
-
-REPO = HERE.parents[1]
-
-
-def shared_data_dir() -> Path:
-    env = os.environ.get("ARAMVS_SHARED_DATA")
-    return Path(env) if env else (REPO / ".." / "shared" / "data").resolve()
-
-
-@pytest.fixture(scope="session")
-def shared_data() -> Path:
-    d = shared_data_dir()
-    if not d.is_dir():
-        pytest.skip(f"real sample data not found at {d} (set ARAMVS_SHARED_DATA)")
-    return d
 
 
 @pytest.fixture

@@ -1,12 +1,7 @@
-"""Run these small-tensor tests on one torch thread: on a loaded 2-core machine (CI, shared
-development boxes) OpenMP threads of tiny ops spin against each other and are ~5x slower."""
+"""Small-tensor tests: each runs on one torch thread (see ``one_torch_thread``)."""
 import pytest
-import torch
 
 
 @pytest.fixture(autouse=True)
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+def _one_thread(one_torch_thread):
     yield
-    torch.set_num_threads(before)
