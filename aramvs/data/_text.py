@@ -72,3 +72,14 @@ def to_int(tok: str, path: Path, line: int | None, what: str = "integer", *, uns
         return int(tok)
     kind = "non-negative integer" if unsigned else "integer"
     raise SceneFormatError(path, f"expected a {what} ({kind}), got {tok[:30]!r}", line=line)
+
+
+def leading_count(rows: list[tuple[int, list[str]]], path: Path, file_kind: str, noun: str) -> int:
+    """The count on the first line of ``rows`` (from :func:`token_lines`), which must hold
+    exactly one non-negative integer ("the number of <noun>"); errors name file and line."""
+    if not rows:
+        raise SceneFormatError(path, f"empty {file_kind} file")
+    n0, t0 = rows[0]
+    if len(t0) != 1:
+        raise SceneFormatError(path, f"first line must be the number of {noun}, got {' '.join(t0)[:40]!r}", line=n0)
+    return to_int(t0[0], path, n0, f"number of {noun}")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aramvs.data._text import decode_text, to_float, to_int, token_lines
+from aramvs.data._text import decode_text, leading_count, to_float, to_int, token_lines
 from aramvs.errors import SceneFormatError
 from aramvs.fsutil import write_text_atomic
 
@@ -27,12 +27,7 @@ def parse_pairs_lines(text: str, path: str | Path = "<pair.txt>") -> tuple[Pairs
     ``{ref: (line of its id, line of its source list)}``, for error messages."""
     path = Path(path)
     lines = token_lines(text)
-    if not lines:
-        raise SceneFormatError(path, "empty pair file")
-    n0, t0 = lines[0]
-    if len(t0) != 1:
-        raise SceneFormatError(path, f"first line must be the number of views, got {' '.join(t0)[:40]!r}", line=n0)
-    count = to_int(t0[0], path, n0, "number of views")
+    count = leading_count(lines, path, "pair", "views")
     if len(lines) != 1 + 2 * count:
         last = lines[-1][0]
         raise SceneFormatError(path, f"expected {count} views ({1 + 2 * count} non-empty lines), "

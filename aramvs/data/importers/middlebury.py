@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aramvs.data._text import read_text, to_float, to_int, token_lines
+from aramvs.data._text import leading_count, read_text, to_float, to_int, token_lines
 from aramvs.data.cams import validate_camera
 from aramvs.data.imagefile import image_size
 from aramvs.data.importers._output import check_name, common_size, interval_camera, prepare_output, write_scene
@@ -47,12 +47,7 @@ def parse_middlebury_par(text: str, path: str | Path = "<par>") -> list[ParEntry
     """Parse a ``*_par.txt``; errors name the file and line."""
     path = Path(path)
     rows = token_lines(text)
-    if not rows:
-        raise SceneFormatError(path, "empty par file")
-    n0, t0 = rows[0]
-    if len(t0) != 1:
-        raise SceneFormatError(path, f"first line must be the number of images, got {' '.join(t0)[:40]!r}", line=n0)
-    count = to_int(t0[0], path, n0, "number of images")
+    count = leading_count(rows, path, "par", "images")
     if len(rows) - 1 != count:
         raise SceneFormatError(path, f"header says {count} images, file has {len(rows) - 1} lines",
                                line=rows[-1][0])
