@@ -13,7 +13,6 @@ Prints a table and, with --json, writes the numbers.
 from __future__ import annotations
 
 import argparse
-import json
 
 from aramvs.cli._common import add_backend
 
@@ -60,8 +59,6 @@ def run(args) -> int:
                                    error_png_dir=args.errors)
         print(_table(res["mean"]))
     elif args.what == "model":
-        import torch
-
         from aramvs.cli.infer import load_model
 
         model, _ = load_model(args.checkpoint, args.backend)

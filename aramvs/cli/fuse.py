@@ -63,8 +63,6 @@ def fusion_config_from_args(args):
 
 
 def run(args) -> int:
-    import torch
-
     from aramvs.pipeline.fuse import counts_table, fuse_folder
 
     from aramvs.train.distributed import resolve_device

@@ -87,8 +87,6 @@ def parse_views(text: str | None):
 
 
 def resolve_device(name: str):
-    import torch
-
     from aramvs.train.distributed import setup
 
     return setup(name)

@@ -60,7 +60,6 @@ def depth_regression(prob: torch.Tensor, hypotheses: torch.Tensor, sigma_scale: 
     Returns:
         depth [B, H, W], sigma [B, H, W], confidence [B, H, W] (no gradient).
     """
-    D = prob.shape[1]
     depth = (prob * hypotheses).sum(1)
     var = (prob * (hypotheses - depth.unsqueeze(1)) ** 2).sum(1)
     sigma = sigma_scale * torch.sqrt(torch.where(var < VAR_FLOOR, VAR_FLOOR, var))

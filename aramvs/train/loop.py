@@ -9,7 +9,6 @@ model draws random numbers during training).
 """
 from __future__ import annotations
 
-import json
 import os
 import signal
 import time

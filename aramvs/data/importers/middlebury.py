@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aramvs.data._text import leading_count, read_text, to_float, to_int, token_lines
+from aramvs.data._text import leading_count, read_text, to_float, token_lines
 from aramvs.data.cams import validate_camera
 from aramvs.data.imagefile import image_size
 from aramvs.data.importers._output import check_name, common_size, interval_camera, prepare_output, write_scene
