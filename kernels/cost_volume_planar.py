@@ -117,7 +117,6 @@ def cost_volume_fwd_planar(
     depth: wp.array4d(dtype=Any),
     V: int,
     C: int,
-    n: int,
     chunk0: int,
     out: wp.array(dtype=Any),
 ):
@@ -161,7 +160,6 @@ def cost_volume_bwd_planar(
     grad_out: wp.array(dtype=Any),
     V: int,
     C: int,
-    n: int,
     chunk0: int,
     want_ref: int,
     want_src: int,

@@ -202,7 +202,7 @@ def _launch_forward_planar(ref, src, rel, depth) -> torch.Tensor:
 
     def tile(_i, lo, hi):
         _launch.launch(k.cost_volume_fwd_planar, ((hi - lo) * B, D, H, W),
-                       [a_ref, a_src, a_rel, a_dep, V, C, hi - lo, lo], like=ref, outputs=[a_out])
+                       [a_ref, a_src, a_rel, a_dep, V, C, lo], like=ref, outputs=[a_out])
 
     _launch.run_tiles(tile, chunks, like=ref)
     return out
@@ -226,7 +226,7 @@ def _launch_backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want
     def tile(_i, lo, hi):
         _launch.launch(
             k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
-            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, hi - lo, lo,
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, lo,
              int(want_ref), int(want_src), int(want_depth)],
             like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
         )
