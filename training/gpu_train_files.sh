@@ -15,7 +15,13 @@ out=${OUT:-/tmp/out}/$run
 mkdir -p "$out/ckpt"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 python3 -c "import torch; print('torch', torch.__version__)"
-python3 training/pack_scenes.py unpack runs/pack /tmp/scenes
+if [ -d "${PACK:-runs/pack}" ]; then
+  python3 training/pack_scenes.py unpack "${PACK:-runs/pack}" /tmp/scenes
+elif ls /tmp/scenes/*/pair.txt >/dev/null 2>&1; then
+  echo "no pack carried: training on the $(ls -d /tmp/scenes/*/ | wc -l) scenes a call before left on this machine"
+else
+  echo "no pack (${PACK:-runs/pack}) and no scenes in /tmp/scenes: carry the pack"; exit 2
+fi
 state=training/state/$run
 if [ -f "$state/last.pt" ]; then
   cp "$state/last.pt" "$out/ckpt/last.pt"
@@ -23,13 +29,21 @@ if [ -f "$state/last.pt" ]; then
   args=(--resume --max-steps 1000000 --epochs 100000)
 else
   args=(--data scenes:/tmp/scenes --init aramvs/weights/aramvs_synth.pt --backend torch --amp bf16 \
-        --batch-size 4 --num-src 2 --loss-unit interval --max-steps 1000000 --epochs 100000 \
+        --batch-size 4 --num-src 4 --loss-unit interval --max-steps 1000000 --epochs 100000 \
         --ckpt-every 40 --log-every 10 --image-every 100000000 --workers 8 --seed 3 "$@")
 fi
 t0=$(date +%s)
-timeout -s TERM -k 20 "$budget" python3 -m aramvs.cli.main train --out "$out" "${args[@]}" --backend torch \
-  --no-progress 2>&1 | grep -v 'libpng warning' | tail -n 25
-echo "train exit ${PIPESTATUS[0]} after $(( $(date +%s) - t0 )) s"
+# SIGTERM to the trainer alone (timeout would signal the whole group and kill the DataLoader
+# workers under it, so the final checkpoint would not be written).
+python3 -m aramvs.cli.main train --out "$out" "${args[@]}" --backend torch --no-progress \
+  > "$out/train_stdout.log" 2>&1 &
+pid=$!
+( sleep "$budget"; kill -TERM "$pid" 2>/dev/null; sleep 60; kill -KILL "$pid" 2>/dev/null ) >/dev/null 2>&1 &
+watch=$!
+wait "$pid"; rc=$?
+pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
+grep -v 'libpng warning' "$out/train_stdout.log" | tail -n 25
+echo "train exit $rc after $(( $(date +%s) - t0 )) s"
 rm -rf "$out/tb"
 python3 - "$out/train_log.jsonl" <<'PY'
 import json, statistics as st, sys

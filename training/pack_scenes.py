@@ -10,9 +10,13 @@ world's train split, and travel as one compressed file per scene.
     python training/pack_scenes.py unpack OUT_DIR SCENES_DIR      # on the GPU machine
 
 A packed scene keeps the images as JPEG (quality 95: the synthetic world's camera effects
-already include JPEG artefacts), the cameras, pair.txt and masks verbatim, and each depth
-map as uint16 codes over that view's [min, max] of valid depth (0 = no depth): a step of
-(max - min) / 65534, far below the 1/128-of-range depth interval training measures in.
+already include JPEG artefacts; JPEG sources are kept byte for byte), the cameras, pair.txt
+and masks verbatim, and each depth map as a 16-bit PNG of uint16 codes over that view's
+[min, max] of valid depth (0 = no depth): a step of (max - min) / 65534, far below the
+1/128-of-range depth interval training measures in. PNG's row filters make the smooth
+depth maps 2.5x smaller than zlib on the raw codes (46 KiB against 117 KiB a 320x256 view).
+
+    python training/pack_scenes.py pack OUT_DIR --from-scenes DIR   # scenes rendered before
 """
 from __future__ import annotations
 
@@ -49,16 +53,23 @@ def pack_scene(scene: Path, dest: Path) -> int:
     from aramvs.data.pfm import read_pfm
 
     blobs: dict[str, np.ndarray] = {}
-    meta = {"name": scene.name, "views": []}
+    meta = {"name": scene.name, "depth_format": "png16", "views": []}
     for img in sorted((scene / "images").iterdir()):
         vid = img.stem
-        bgr = cv2.imread(str(img), cv2.IMREAD_COLOR)
-        ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
-        assert ok, img
-        blobs[f"img_{vid}"] = jpg.reshape(-1)
+        if img.suffix.lower() in (".jpg", ".jpeg"):
+            blobs[f"img_{vid}"] = np.frombuffer(img.read_bytes(), np.uint8)
+        else:
+            bgr = cv2.imread(str(img), cv2.IMREAD_COLOR)
+            ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
+            if not ok:
+                raise SystemExit(f"{img}: could not encode as JPEG")
+            blobs[f"img_{vid}"] = jpg.reshape(-1)
         depth = read_pfm(scene / "depths" / f"{vid}.pfm")
         code, lo, hi = _encode_depth(np.asarray(depth, np.float32))
-        blobs[f"depth_{vid}"] = code
+        ok, png = cv2.imencode(".png", code, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if not ok:
+            raise SystemExit(f"{scene / 'depths' / vid}.pfm: could not encode as PNG")
+        blobs[f"depth_{vid}"] = png.reshape(-1)
         mask = scene / "masks" / f"{vid}.png"
         if mask.is_file():
             blobs[f"mask_{vid}"] = np.frombuffer(mask.read_bytes(), np.uint8)
@@ -67,7 +78,7 @@ def pack_scene(scene: Path, dest: Path) -> int:
     blobs["pair"] = np.frombuffer((scene / "pair.txt").read_bytes(), np.uint8)
     blobs["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **blobs)
+    np.savez(buf, **blobs)  # every blob is compressed already
     tmp = dest.with_suffix(".tmp")
     tmp.write_bytes(buf.getvalue())
     tmp.replace(dest)
@@ -75,17 +86,22 @@ def pack_scene(scene: Path, dest: Path) -> int:
 
 
 def unpack_scene(packed: Path, root: Path) -> Path:
+    import cv2
+
     from aramvs.data.pfm import write_pfm
 
     z = np.load(packed)
     meta = json.loads(bytes(z["meta"]).decode())
+    if meta.get("depth_format") != "png16":
+        raise SystemExit(f"{packed}: packed with an older format; pack it again")
     out = root / meta["name"]
     for sub in ("images", "depths", "cams", "masks"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     for v in meta["views"]:
         vid = v["id"]
         (out / "images" / f"{vid}.jpg").write_bytes(bytes(z[f"img_{vid}"]))
-        write_pfm(out / "depths" / f"{vid}.pfm", _decode_depth(z[f"depth_{vid}"], v["depth_lo"], v["depth_hi"]))
+        code = cv2.imdecode(z[f"depth_{vid}"], cv2.IMREAD_UNCHANGED)
+        write_pfm(out / "depths" / f"{vid}.pfm", _decode_depth(code, v["depth_lo"], v["depth_hi"]))
         if f"mask_{vid}" in z:
             (out / "masks" / f"{vid}.png").write_bytes(bytes(z[f"mask_{vid}"]))
         (out / "cams" / f"{vid}_cam.txt").write_bytes(bytes(z[f"cam_{vid}"]))
@@ -103,6 +119,7 @@ def main(argv=None) -> int:
     p.add_argument("--size", default="320x256")
     p.add_argument("--views", type=int, default=12)
     p.add_argument("--first-seed", type=int, default=100_000)
+    p.add_argument("--from-scenes", help="pack the scenes already rendered in this folder instead")
     u = sub.add_parser("unpack")
     u.add_argument("packed")
     u.add_argument("scenes")
@@ -121,9 +138,20 @@ def main(argv=None) -> int:
     from aramvs.synth.generate import generate_scene
     from aramvs.synth.splits import split_of
 
-    w, h = (int(x) for x in a.size.split("x"))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.from_scenes:
+        scenes = sorted(p for p in Path(a.from_scenes).iterdir() if (p / "pair.txt").is_file())
+        if not scenes:
+            raise SystemExit(f"--from-scenes {a.from_scenes}: no scene folders (with pair.txt) in it")
+        for scene in scenes:
+            dest = out / f"{scene.name}.npz"
+            if not dest.is_file():
+                pack_scene(scene, dest)
+        print(f"packed {len(scenes)} scenes into {out}: "
+              f"{sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
+        return 0
+    w, h = (int(x) for x in a.size.split("x"))
     for fi, fam in enumerate(a.families.split(",")):
         for k in range(a.per_family):
             seed = a.first_seed + fi * 10_000 + k
