@@ -224,15 +224,18 @@ def objects_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
     fov = float(c.uniform(*cfg.fov_range))
     k = c.uniform(0.9, 1.7)
     dist = rc * k / math.tan(math.radians(fov) / 2)
+    # Neighbouring views are DTU-like: 6-16 deg apart along a ring, rings 8-15 deg apart in
+    # elevation, so that a reference's best sources see most of what it sees (wide rings
+    # with few views gave views that shared too little for matching to be learned).
     rings = int(c.integers(1, 4))
-    elevs = sorted(c.uniform(12.0, 65.0, rings))
-    span = float(c.choice([c.uniform(60.0, 180.0), 360.0], p=[0.7, 0.3]))
+    elevs = float(c.uniform(15.0, 45.0)) + np.concatenate([[0.0], np.cumsum(c.uniform(8.0, 15.0, rings - 1))])
+    ring_step = float(c.uniform(6.0, 16.0))
     start = c.uniform(0, 360.0)
     target = np.array([0.0, 0.0, rc * c.uniform(0.05, 0.35)])
     counts = [cfg.num_views // rings + (1 if r < cfg.num_views % rings else 0) for r in range(rings)]
     cams = []
     for r, (el, n) in enumerate(zip(elevs, counts)):
-        step = span / (n if span >= 360 or n == 1 else n - 1)
+        step = ring_step if ring_step * n < 360.0 else 360.0 / n
         for j in range(n):
             az = math.radians(start + j * step + (0.5 * step if r % 2 else 0.0))
             e = math.radians(el + c.normal(0, 2.0))
@@ -260,7 +263,7 @@ def walk_cameras(cfg: SynthConfig, c: np.random.Generator, waypoints: np.ndarray
     """Hand-held views along a smooth path through ``waypoints`` [K, 2] (xy).
 
     Consecutive views are ``step_range`` apart (the path is cut to fit ``num_views``); the
-    camera mostly looks along the path, with a slowly varying yaw offset (up to 70 deg),
+    camera mostly looks along the path, with a slowly varying yaw offset (up to 30 deg),
     pitch and roll, or at ``look_at_point`` when given.
     """
     n = cfg.num_views
@@ -274,8 +277,9 @@ def walk_cameras(cfg: SynthConfig, c: np.random.Generator, waypoints: np.ndarray
     pos = np.stack([np.interp(s, arc, dense[:, k]) for k in range(2)], 1)
     tang = np.stack([np.interp(np.minimum(s + 1e-3 * max(length, 1e-6) + 1e-6, arc[-1]), arc, dense[:, k]) for k in range(2)], 1) - pos
     phase = c.uniform(0, 2 * np.pi, 3)
-    freq = c.uniform(0.3, 1.2, 3) / max(length, 1e-6) * 2 * np.pi
-    yaw_amp = math.radians(c.uniform(0.0, 70.0))
+    # yaw, pitch and height drift by 0.3-1.2 cycles per 60 steps, however many views are drawn
+    freq = c.uniform(0.3, 1.2, 3) / max(60.0 * step, 1e-6) * 2 * np.pi
+    yaw_amp = math.radians(c.uniform(0.0, 30.0))
     z0 = float(c.uniform(*height))
     cams = []
     for k in range(n):
@@ -349,7 +353,7 @@ def room_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
     if c.random() < 0.25 and placed:  # walk around a piece of furniture, looking at it
         px, py, _ = placed[int(c.integers(len(placed)))]
         centre = (px, py, 0.6 * f)
-    cams = walk_cameras(cfg, c, way, height=(1.1 * f, 1.8 * f), fov=fov, step_range=(0.06 * f, 0.3 * f),
+    cams = walk_cameras(cfg, c, way, height=(1.1 * f, 1.8 * f), fov=fov, step_range=(0.04 * f, 0.15 * f),
                         pitch_range=(-35.0, 8.0), look_at_point=centre)
     return cams, max(rx, ry)
 
@@ -403,11 +407,11 @@ def outdoor_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
         xs = np.sort(c.uniform(-30, 30, k)) * f
         ys = c.uniform(-0.6, 0.6, k) * (half_w if street else 10.0 * f)
         cams = walk_cameras(cfg, c, np.column_stack([xs, ys]), height=(1.4 * f + 0.2, 2.0 * f + 0.3), fov=fov,
-                            step_range=(0.5 * f, 2.5 * f), pitch_range=(-15.0, 10.0))
+                            step_range=(0.3 * f, 1.2 * f), pitch_range=(-15.0, 10.0))
     else:  # a drone orbiting a point
         centre = np.array([c.uniform(-10, 10) * f, c.uniform(-10, 10) * f, 0.0])
         rad, alt = c.uniform(15, 40) * f, c.uniform(8, 30) * f
-        span = math.radians(c.uniform(60, 200))
+        span = math.radians(c.uniform(4.0, 10.0) * max(cfg.num_views - 1, 1))  # 4-10 deg a view
         a0 = c.uniform(0, 2 * np.pi)
         cams = []
         for j in range(cfg.num_views):

@@ -139,6 +139,22 @@ class TestFamilies:
             d = r.render(K, E, 48, 64, supersample=1).depth
             assert (d > 0).mean() > 0.5
 
+    @pytest.mark.parametrize("family", WORLD_FAMILIES)
+    def test_neighbouring_views_overlap(self, family):
+        # Matching is only learnable where the sources see what the reference sees: each
+        # view's best neighbour must see (same surface, depth within 1 %) most of its pixels.
+        # The first world (wide rings, fast-turning walks) gave 0.44-0.49 in rooms and
+        # outdoors; DTU-like spacing gives about 0.65-0.8.
+        shares = []
+        for seed in (31, 32, 33):
+            spec = build_scene(preset(family, seed=seed, width=80, height=64, num_views=8, photo_fraction=0.0))
+            r = Renderer(spec.mesh, spec.materials, spec.light)
+            depths = [r.render(K, E, 64, 80, supersample=1).depth for K, E in spec.cameras]
+            for i, (K, E) in enumerate(spec.cameras):
+                shares.append(max(_covisible_share(depths[i], K, E, depths[j], *spec.cameras[j])
+                                  for j in range(len(depths)) if j != i))
+        assert np.median(shares) > 0.6, np.round(shares, 2)
+
     def test_scale_follows_scale_range(self):
         small = build_scene(preset("objects", seed=5, num_views=3, scale_range=(0.5, 0.5), photo_fraction=0.0))
         big = build_scene(preset("objects", seed=5, num_views=3, scale_range=(40.0, 40.0), photo_fraction=0.0))
@@ -201,3 +217,21 @@ def test_world_scene_is_written_with_relative_gt_spacing(tmp_path):
 
     cam = read_cam(out / "cams" / "00000000_cam.txt")
     assert 0 < cam.depth_min < cam.depth_max and math.isfinite(cam.depth_max)
+
+
+def _covisible_share(depth, K, E, depth_s, K_s, E_s) -> float:
+    """Share of a view's valid pixels that another view sees: inside it, at the same depth (1 %)."""
+    H, W = depth.shape
+    v, u = np.nonzero(depth > 0)
+    if len(u) == 0:
+        return 0.0
+    z = depth[v, u].astype(np.float64)
+    cam = np.linalg.inv(K) @ np.stack([u * z, v * z, z])
+    world = np.linalg.inv(E) @ np.vstack([cam, np.ones(len(z))])
+    c = (E_s @ world)[:3]
+    p = K_s @ c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        us, vs = np.round(p[0] / p[2]), np.round(p[1] / p[2])
+    ok = (c[2] > 0) & (us >= 0) & (us < W) & (vs >= 0) & (vs < H)
+    hit = np.abs(depth_s[vs[ok].astype(int), us[ok].astype(int)] - c[2][ok]) < 0.01 * c[2][ok]
+    return float(hit.sum()) / len(z)
