@@ -1,6 +1,6 @@
 """Score checkpoints on the fixed validation items of the synthetic world's validation split.
 
-    python training/validate.py CKPT [CKPT ...] [--size 320x256 --views 8 --scenes 4 --refs 2]
+    python training/validate.py CKPT [CKPT ...] [--size 320x256 --views 8 --scenes 8 --refs 2 --num-src 4]
 
 The same items and rule the training loop's validation uses (``aramvs.train.validate``):
 scenes of the validation split (seeds 2000-2999, never trained on), taken in turn from the
@@ -23,9 +23,9 @@ def main(argv=None) -> int:
     ap.add_argument("checkpoints", nargs="+")
     ap.add_argument("--size", default="320x256")
     ap.add_argument("--views", type=int, default=8)
-    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--scenes", type=int, default=8)
     ap.add_argument("--refs", type=int, default=2)
-    ap.add_argument("--num-src", type=int, default=2)
+    ap.add_argument("--num-src", type=int, default=4)
     ap.add_argument("--families", default="objects,room,outdoor,weak")
     ap.add_argument("--backend", default="auto")
     args = ap.parse_args(argv)
