@@ -33,8 +33,9 @@ else
         --ckpt-every 40 --log-every 10 --image-every 100000000 --workers 8 --seed 3 "$@")
 fi
 t0=$(date +%s)
-# SIGTERM to the trainer alone (timeout would signal the whole group and kill the DataLoader
-# workers under it, so the final checkpoint would not be written).
+# SIGTERM to the trainer alone after SECONDS (it finishes its step and writes the checkpoint;
+# its DataLoader workers ignore SIGTERM since 2026-12-17, so a group signal works too), with
+# the output in a file that comes back in $OUT.
 python3 -m aramvs.cli.main train --out "$out" "${args[@]}" --backend torch --no-progress \
   > "$out/train_stdout.log" 2>&1 &
 pid=$!

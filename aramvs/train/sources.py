@@ -22,6 +22,15 @@ def _to(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
 
+def _worker_leaves_sigterm_to_the_loop(_worker_id: int) -> None:
+    """DataLoader workers ignore SIGTERM: ``timeout``, Slurm and ``kill -- -PGID`` signal the
+    whole process group, and the training loop must finish its step and write its checkpoint
+    rather than die of a lost worker (workers exit with their parent anyway)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 class FileSource:
     """MVSNet-layout scenes, DTU or BlendedMVS through a DataLoader with a resumable sampler."""
 
@@ -52,7 +61,8 @@ class FileSource:
         self.sampler.set_start(start)
         loader = DataLoader(self.dataset, batch_size=self.cfg.batch_size, sampler=self.sampler,
                             num_workers=self.cfg.num_workers, drop_last=True,
-                            pin_memory=self.info.device.type == "cuda", persistent_workers=False)
+                            pin_memory=self.info.device.type == "cuda", persistent_workers=False,
+                            worker_init_fn=_worker_leaves_sigterm_to_the_loop if self.cfg.num_workers else None)
         for batch in loader:
             yield _to(batch, self.info.device)
 

@@ -118,6 +118,26 @@ class TestTrainLoop:
         assert cli(["train", "--out", str(b), "--resume", "--no-progress"]) == 0
         assert _same_weights(_weights(tmp_path / "a"), _weights(b))
 
+    def test_sigterm_to_the_process_group_with_workers_writes_checkpoint(self, scene, tmp_path):
+        # what timeout(1) and Slurm do: the signal reaches the DataLoader workers too
+        run = tmp_path / "g"
+        args = ["--data", str(scene), "--max-steps", "1000", "--ckpt-every", "100", "--workers", "2", *TINY]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p = subprocess.Popen([sys.executable, "-m", "aramvs.cli.main", "train", "--out", str(run), *args],
+                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             start_new_session=True)
+        log = run / "train_log.jsonl"
+        deadline = time.time() + 240
+        while time.time() < deadline and p.poll() is None:
+            if log.is_file() and len(log.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.2)
+        assert p.poll() is None, "training ended before it could be interrupted"
+        os.killpg(p.pid, signal.SIGTERM)
+        out, _ = p.communicate(timeout=240)
+        assert p.returncode == 130, out
+        assert load_checkpoint(run / "ckpt" / "last.pt")["meta"]["tag"] == "signal"
+
     def test_refuses_to_overwrite_a_run(self, scene, tmp_path):
         run = tmp_path / "run"
         assert cli(["train", "--data", str(scene), "--out", str(run), "--max-steps", "1", *TINY]) == 0
