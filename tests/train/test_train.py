@@ -16,6 +16,16 @@ from aramvs.checkpoint import load_checkpoint
 from aramvs.cli.main import main as cli
 
 REPO = Path(__file__).resolve().parents[2]
+def _wait_for_steps(p: subprocess.Popen, log: Path, steps: int = 2) -> None:
+    """Wait until the training process ``p`` has logged ``steps`` steps; it must still run."""
+    deadline = time.time() + 240
+    while time.time() < deadline and p.poll() is None:
+        if log.is_file() and len(log.read_text().splitlines()) >= steps:
+            break
+        time.sleep(0.2)
+    assert p.poll() is None, "training ended before it could be interrupted"
+
+
 TINY = ["--planes", "8,8,4,4", "--no-progress", "--log-every", "1", "--image-every", "1000", "--seed", "3"]
 
 
@@ -103,13 +113,7 @@ class TestTrainLoop:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         p = subprocess.Popen([sys.executable, "-m", "aramvs.cli.main", "train", "--out", str(b), *args],
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        log = b / "train_log.jsonl"
-        deadline = time.time() + 240
-        while time.time() < deadline and p.poll() is None:
-            if log.is_file() and len(log.read_text().splitlines()) >= 2:
-                break
-            time.sleep(0.2)
-        assert p.poll() is None, "training ended before it could be interrupted"
+        _wait_for_steps(p, b / "train_log.jsonl")
         p.send_signal(signal.SIGTERM)
         out, _ = p.communicate(timeout=240)
         assert p.returncode == 130, out
@@ -126,13 +130,7 @@ class TestTrainLoop:
         p = subprocess.Popen([sys.executable, "-m", "aramvs.cli.main", "train", "--out", str(run), *args],
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                              start_new_session=True)
-        log = run / "train_log.jsonl"
-        deadline = time.time() + 240
-        while time.time() < deadline and p.poll() is None:
-            if log.is_file() and len(log.read_text().splitlines()) >= 2:
-                break
-            time.sleep(0.2)
-        assert p.poll() is None, "training ended before it could be interrupted"
+        _wait_for_steps(p, run / "train_log.jsonl")
         os.killpg(p.pid, signal.SIGTERM)
         out, _ = p.communicate(timeout=240)
         assert p.returncode == 130, out
