@@ -23,7 +23,10 @@ else
   echo "no pack (${PACK:-runs/pack}) and no scenes in /tmp/scenes: carry the pack"; exit 2
 fi
 state=training/state/$run
+# a warm machine keeps the run of the call before in /tmp/runs (nothing to carry)
+[ -f "$state/last.pt" ] || state=/tmp/runs/$run
 if [ -f "$state/last.pt" ]; then
+  echo "resuming from $state/last.pt"
   cp "$state/last.pt" "$out/ckpt/last.pt"
   [ -f "$state/train_log.jsonl" ] && cp "$state/train_log.jsonl" "$out/train_log.jsonl"
   args=(--resume --max-steps 1000000 --epochs 100000)
@@ -46,6 +49,7 @@ pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
 grep -v 'libpng warning' "$out/train_stdout.log" | tail -n 25
 echo "train exit $rc after $(( $(date +%s) - t0 )) s"
 rm -rf "$out/tb"
+mkdir -p /tmp/runs/$run && cp "$out/ckpt/last.pt" "$out/train_log.jsonl" /tmp/runs/$run/ 2>/dev/null
 python3 - "$out/train_log.jsonl" <<'PY'
 import json, statistics as st, sys
 tr = [r for r in map(json.loads, open(sys.argv[1])) if "loss" in r]
