@@ -72,6 +72,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--val-refs", type=int, default=3, help="reference views per validation scene (default 3)")
     g = p.add_argument_group("data")
     g.add_argument("--num-src", type=int, default=2, help="source views per sample (2 = the paper's 3 views)")
+    g.add_argument("--src-pool", type=int, default=0,
+                   help="draw the sources of each sample from the best N of pair.txt, anew every epoch "
+                        "(augmentation; default 0: the best --num-src)")
     g.add_argument("--max-size", type=int, default=None, help="resize images to this longer side (default: native)")
     g.add_argument("--batch-size", type=int, default=1, help="samples per micro-batch and process")
     g.add_argument("--accumulate", type=int, default=1,
@@ -168,7 +171,7 @@ def run(args) -> int:
             synth_views=args.synth_views, synth_pool=args.synth_pool, synth_uses=args.synth_uses,
             synth_workers=args.synth_workers, samples_per_epoch=args.samples_per_epoch, val_every=args.val_every,
             val_scenes=args.val_scenes, val_refs=args.val_refs, rmsprop_alpha=args.rmsprop_alpha,
-            decay_norm_and_bias=args.decay_norm_and_bias, num_src=args.num_src, max_size=args.max_size,
+            decay_norm_and_bias=args.decay_norm_and_bias, num_src=args.num_src, src_pool=args.src_pool, max_size=args.max_size,
             batch_size=args.batch_size, accumulate=args.accumulate, num_workers=args.workers,
             epochs=16 if args.epochs is None else args.epochs, max_steps=args.max_steps,
             optimizer=args.optimizer, lr=args.lr, weight_decay=args.weight_decay, lr_step_epochs=args.lr_step_epochs, lr_gamma=args.lr_gamma,

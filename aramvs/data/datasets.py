@@ -58,6 +58,10 @@ class SceneDataset(Dataset):
             ``masks/`` (a view without a depth file gets an all-invalid depth map, one
             without a mask file no mask restriction).
         mask_threshold: 8-bit level above which a mask pixel is valid.
+        src_sampling, src_pool, seed: with ``num_src`` set, ``"random"`` draws the
+            ``num_src`` sources of an item from its best ``src_pool`` afresh each epoch
+            (:meth:`set_epoch`; a training augmentation), ``"top"`` (default) takes the
+            best; see :class:`~aramvs.data._items.SourceSampling`.
         last_line, default_num_planes, degenerate: passed to :meth:`Scene.load`.
 
     Raises:
@@ -68,6 +72,7 @@ class SceneDataset(Dataset):
     def __init__(self, scenes: str | Path | Scene | Sequence[str | Path | Scene], *, num_src: int | None = None,
                  allow_fewer: bool = False, skip_fewer: bool = False, max_size: int | None = None, multiple: int = 64, fit: str = "pad",
                  anchor: str = "topleft", load_gt: bool = True, mask_threshold: float = 127.0,
+                 src_sampling: str = "top", src_pool: int = 10, seed: int = 0,
                  last_line: str = "auto", default_num_planes: int = DEFAULT_NUM_PLANES, degenerate: str = "drop"):
         if isinstance(scenes, (str, Path, Scene)):
             scenes = [scenes]
@@ -82,6 +87,9 @@ class SceneDataset(Dataset):
         self.plans = [plan_image(s.image_size, **self.plan_kw) for s in self.scenes]
         self.load_gt = load_gt
         self.mask_threshold = mask_threshold
+        self.sampling = SourceSampling(src_sampling, src_pool, seed)
+        self.num_src = num_src
+        self.epoch = 0
         self.items: list[tuple[int, int, list[int]]] = []
         self.skipped: list[tuple[str, int]] = []
         if allow_fewer and skip_fewer:
@@ -89,6 +97,8 @@ class SceneDataset(Dataset):
         for k, scene in enumerate(self.scenes):
             for ref in scene.references:
                 srcs = scene.sources(ref, num_src, allow_fewer=allow_fewer or skip_fewer)
+                if srcs and num_src is not None and self.sampling.mode == "random":
+                    srcs = scene.sources(ref)[:max(src_pool, num_src)]  # the pool to draw from
                 if srcs and not (skip_fewer and num_src is not None and len(srcs) < num_src):
                     self.items.append((k, ref, srcs))
                 else:
@@ -103,12 +113,18 @@ class SceneDataset(Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def set_epoch(self, epoch: int) -> None:
+        """Change the random source draw (``src_sampling="random"``) for a new epoch."""
+        self.epoch = int(epoch)
+
     def plan(self, index: int) -> ImagePlan:
         """The resize/crop/pad plan of item ``index`` (e.g. to crop a padded depth map back)."""
         return self.plans[self.items[index][0]]
 
     def __getitem__(self, index: int) -> dict:
         k, ref, srcs = self.items[index]
+        if self.num_src is not None:
+            srcs = self.sampling.pick(srcs, self.num_src, index, self.epoch)
         scene = self.scenes[k]
         views = [scene.views[v] for v in [ref] + srcs]
         depth = mask = None

@@ -30,6 +30,9 @@ class TrainConfig:
         synth_workers: processes building streamed scene geometry ahead.
         samples_per_epoch: streamed samples per epoch (the StepLR period counts epochs).
         num_src: source views per sample (paper: 2, i.e. N = 3 views).
+        src_pool: draw the ``num_src`` sources of each sample at random from the best
+            ``src_pool`` of pair.txt, afresh every epoch (an augmentation for small data
+            sets); 0 (default) takes the best ``num_src``.
         max_size: resize images so the longer side is at most this (None: native size,
             padded to a multiple of 64).
         batch_size: samples per micro-batch and process.
@@ -88,6 +91,7 @@ class TrainConfig:
     synth_workers: int = 0
     samples_per_epoch: int = 4000
     num_src: int = 2
+    src_pool: int = 0
     max_size: int | None = None
     batch_size: int = 1
     accumulate: int = 1
@@ -154,7 +158,7 @@ class TrainConfig:
             raise ConfigError(f"train: rmsprop_alpha must be in (0, 1), got {self.rmsprop_alpha}")
         ints = dict(num_src=1, batch_size=1, accumulate=1, num_workers=0, epochs=1, lr_step_epochs=1, log_every=1,
                     image_every=1, ckpt_every=1, keep_every=0, synth_views=2, synth_pool=1, synth_uses=1,
-                    synth_workers=0, samples_per_epoch=1, val_every=0, val_scenes=1, val_refs=1)
+                    synth_workers=0, samples_per_epoch=1, src_pool=0, val_every=0, val_scenes=1, val_refs=1)
         for name, lo in ints.items():
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:

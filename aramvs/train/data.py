@@ -21,8 +21,12 @@ def _scene_dirs(path: Path) -> list[Path]:
 
 
 def build_dataset(specs: Sequence[str], *, num_src: int, max_size: int | None, seed: int,
-                  require_gt: bool = True) -> Dataset:
-    """One dataset from specs "scenes:DIR", "dtu:ROOT", "blendedmvs:ROOT" (bare path = scenes)."""
+                  require_gt: bool = True, src_pool: int = 0) -> Dataset:
+    """One dataset from specs "scenes:DIR", "dtu:ROOT", "blendedmvs:ROOT" (bare path = scenes).
+
+    ``src_pool`` > ``num_src`` draws each sample's sources from the best ``src_pool``,
+    anew every epoch; otherwise the best ``num_src`` are taken."""
+    pick = dict(src_sampling="random", src_pool=src_pool) if src_pool > num_src else {}
     from aramvs.data.datasets import BlendedMVSDataset, DTUTrainDataset, SceneDataset
 
     parts: list[Dataset] = []
@@ -38,15 +42,16 @@ def build_dataset(specs: Sequence[str], *, num_src: int, max_size: int | None, s
         if kind == "scenes":
             # a reference with fewer than num_src usable sources (a rendered view that sees
             # little of the rest) is left out, not an error: every item needs num_src sources
-            ds = SceneDataset(_scene_dirs(path), num_src=num_src, max_size=max_size, load_gt=True, skip_fewer=True)
+            ds = SceneDataset(_scene_dirs(path), num_src=num_src, max_size=max_size, load_gt=True, skip_fewer=True,
+                              seed=seed, **pick)
             missing = [s.name for s in ds.scenes if not any(v.depth is not None for v in s.views.values())]
             if require_gt and missing:
                 raise ConfigError(f"train data {spec!r}: scenes without ground-truth depth maps (depths/*.pfm): "
                                   f"{missing[:5]}")
         elif kind == "dtu":
-            ds = DTUTrainDataset(path, split="train", num_src=num_src, seed=seed, max_size=max_size)
+            ds = DTUTrainDataset(path, split="train", num_src=num_src, seed=seed, max_size=max_size, **pick)
         elif kind == "blendedmvs":
-            ds = BlendedMVSDataset(path, split="train", num_src=num_src, seed=seed, max_size=max_size)
+            ds = BlendedMVSDataset(path, split="train", num_src=num_src, seed=seed, max_size=max_size, **pick)
         else:
             raise ConfigError(f"train data {spec!r}: unknown kind {kind!r} (use scenes:, dtu: or blendedmvs:)")
         parts.append(ds)

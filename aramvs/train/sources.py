@@ -37,7 +37,7 @@ class FileSource:
     def __init__(self, cfg: TrainConfig, info):
         self.cfg, self.info = cfg, info
         self.dataset = build_dataset(cfg.data, num_src=cfg.num_src, max_size=cfg.max_size, seed=cfg.seed,
-                                     require_gt=not cfg.self_supervised)
+                                     require_gt=not cfg.self_supervised, src_pool=cfg.src_pool)
         if len(self.dataset) < cfg.batch_size * cfg.accumulate * info.world_size:
             raise ConfigError(f"train: {len(self.dataset)} samples cannot fill one optimizer step of --batch-size "
                               f"{cfg.batch_size} x --accumulate {cfg.accumulate} x {info.world_size} processes")

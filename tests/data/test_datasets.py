@@ -115,6 +115,30 @@ class TestSceneDataset:
         with pytest.raises(ConfigError, match="exclude each other"):
             SceneDataset(root, num_src=2, skip_fewer=True, allow_fewer=True)
 
+    def test_random_sources_per_epoch(self, tmp_path, rng):
+        ranked = {r: [(s, 1.0 - 0.1 * k) for k, s in enumerate(v for v in range(6) if v != r)] for r in range(6)}
+        root = write_scene(tmp_path / "s", rng, n=6, hw=(64, 64), pairs=ranked)
+        ds = SceneDataset(root, num_src=2, src_sampling="random", src_pool=4, seed=5)
+        views = ds.scenes[0].views
+
+        def sources(item):
+            return [next(v for v, view in views.items()
+                         if np.allclose(view.camera.E, e.numpy(), atol=1e-5)) for e in item["extrinsics"][1:]]
+
+        draws = []
+        for epoch in range(6):
+            ds.set_epoch(epoch)
+            got = sources(ds[0])
+            assert got == sources(ds[0])  # the same draw within an epoch
+            best4 = [s for s, _ in ranked[0][:4]]
+            assert len(set(got)) == 2 and set(got) <= set(best4)
+            assert got == sorted(got, key=best4.index)  # kept in rank order
+            draws.append(tuple(got))
+        assert len(set(draws)) > 1
+        top = SceneDataset(root, num_src=2)
+        top.set_epoch(3)
+        assert sources(top[0]) == [s for s, _ in ranked[0][:2]]
+
     def test_collate(self, tmp_path, rng):
         root = write_scene(tmp_path / "s", rng, n=4, hw=(64, 64), depth=True)
         batch = next(iter(DataLoader(SceneDataset(root, num_src=2), batch_size=2)))

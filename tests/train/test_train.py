@@ -136,6 +136,17 @@ class TestTrainLoop:
         assert p.returncode == 130, out
         assert load_checkpoint(run / "ckpt" / "last.pt")["meta"]["tag"] == "signal"
 
+    def test_src_pool_draws_sources_from_the_best_n(self, scene, tmp_path):
+        from aramvs.train.data import build_dataset
+
+        ds = build_dataset([str(scene)], num_src=2, max_size=None, seed=1, src_pool=4)
+        assert ds.sampling.mode == "random" and all(len(srcs) == 4 for _, _, srcs in ds.items)
+        assert build_dataset([str(scene)], num_src=2, max_size=None, seed=1).sampling.mode == "top"
+        run = tmp_path / "run"
+        assert cli(["train", "--data", str(scene), "--out", str(run), "--max-steps", "2", "--num-src", "2",
+                    "--src-pool", "4", *TINY]) == 0
+        assert load_checkpoint(run / "ckpt" / "last.pt")["train_config"]["src_pool"] == 4
+
     def test_refuses_to_overwrite_a_run(self, scene, tmp_path):
         run = tmp_path / "run"
         assert cli(["train", "--data", str(scene), "--out", str(run), "--max-steps", "1", *TINY]) == 0
