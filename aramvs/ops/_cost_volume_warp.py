@@ -6,8 +6,13 @@ registrations, so it traces under torch.compile). Two kernel layouts compute the
 volume: channels-last ``vec4`` (``kernels/cost_volume.py``) and channel-planar
 (``kernels/cost_volume_planar.py``); :func:`layout` picks one per device.
 
-Inputs arrive checked and contiguous from :func:`aramvs.ops.homography_warp_variance`;
-``rel`` is [B * V, 12], rows 0..2 of the reference-to-source maps in the features' dtype.
+Inputs arrive checked from :func:`aramvs.ops.homography_warp_variance` (contiguous for the
+planar layout; the vec4 layout repacks the features channels-last itself, so channels-last
+features need no copy); ``rel`` is [B * V, 12], rows 0..2 of the reference-to-source maps in
+the features' dtype. With ``channels_last`` the volume comes back in
+``torch.channels_last_3d`` memory (what oneDNN's 3D convs want): the vec4 kernel writes it
+directly when B == 1 (its [B * C, D, H, W] output index has no single stride otherwise), every
+other case converts after the launch.
 """
 from __future__ import annotations
 
@@ -29,9 +34,19 @@ def layout(device: torch.device) -> str:
 
 
 def cost_volume(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor,
-                depth: torch.Tensor) -> torch.Tensor:
-    """[B, C, D, H, W] variance volume through the registered custom op (differentiable)."""
-    return torch.ops.aramvs.cost_volume(ref_feat, src_feats, rel, depth, layout(ref_feat.device))
+                depth: torch.Tensor, channels_last: bool = False) -> torch.Tensor:
+    """[B, C, D, H, W] variance volume through the registered custom op (differentiable);
+    ``channels_last``: in ``torch.channels_last_3d`` memory."""
+    lay = layout(ref_feat.device)
+    if lay == "planar":
+        ref_feat, src_feats = ref_feat.contiguous(), src_feats.contiguous()
+    return torch.ops.aramvs.cost_volume(ref_feat, src_feats, rel, depth, lay, channels_last)
+
+
+def _empty_volume(ref: torch.Tensor, D: int, channels_last: bool) -> torch.Tensor:
+    B, C, H, W = ref.shape
+    fmt = torch.channels_last_3d if channels_last else torch.contiguous_format
+    return torch.empty(B, C, D, H, W, dtype=ref.dtype, device=ref.device, memory_format=fmt)
 
 
 # ----------------------------------------------------------------------------- vec4 layout
@@ -56,7 +71,7 @@ def _vec4_view(t: torch.Tensor, shape4):
     return wp.from_torch(t.detach().reshape(*shape4, CHANNEL_BLOCK), dtype=vec, requires_grad=False)
 
 
-def _forward_vec4(ref, src, rel, depth) -> torch.Tensor:
+def _forward_vec4(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume as k
 
@@ -64,19 +79,23 @@ def _forward_vec4(ref, src, rel, depth) -> torch.Tensor:
     V = src.shape[1]
     D = depth.shape[1]
     Cb = -(-C // CHANNEL_BLOCK)
-    out = torch.empty(B, C, D, H, W, dtype=ref.dtype, device=ref.device)
+    direct = channels_last and B == 1  # the kernel's out[b * C + c, d, y, x] as a strided view
+    out = _empty_volume(ref, D, direct)
     a_ref = _vec4_view(_channels_last4(ref), (B, H, W, Cb))
     a_src = _vec4_view(_channels_last4(src), (B * V, H, W, Cb))
     a_rel = _launch.view(rel)
     a_dep = _launch.view(depth)
-    a_out = _launch.view(out, (B * C, D, H, W))
+    if direct:
+        a_out = _launch.warp().from_torch(out.detach().view(C, D, H, W), requires_grad=False)
+    else:
+        a_out = _launch.view(out, (B * C, D, H, W))
 
     def tile(_i, lo, hi):
         _launch.launch(k.cost_volume_fwd, (B, D, H, W), [a_ref, a_src, a_rel, a_dep, V, C, lo, hi],
                        like=ref, outputs=[a_out])
 
     _launch.run_tiles(tile, Cb, like=ref)
-    return out
+    return out.contiguous(memory_format=torch.channels_last_3d) if channels_last else out
 
 
 def _backward_vec4(grad, ref, src, rel, depth, want_ref, want_src, want_depth):
@@ -183,16 +202,16 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
 
 @torch.library.custom_op("aramvs::cost_volume", mutates_args=())
 def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
-                    layout: str) -> torch.Tensor:
+                    layout: str, channels_last: bool = False) -> torch.Tensor:
     if layout == "planar":
-        return _forward_planar(ref_feat, src_feats, rel, depth)
-    return _forward_vec4(ref_feat, src_feats, rel, depth)
+        out = _forward_planar(ref_feat, src_feats, rel, depth)
+        return out.contiguous(memory_format=torch.channels_last_3d) if channels_last else out
+    return _forward_vec4(ref_feat, src_feats, rel, depth, channels_last)
 
 
 @_cost_volume_op.register_fake
-def _(ref_feat, src_feats, rel, depth, layout):
-    B, C, H, W = ref_feat.shape
-    return ref_feat.new_empty(B, C, depth.shape[1], H, W)
+def _(ref_feat, src_feats, rel, depth, layout, channels_last=False):
+    return _empty_volume(ref_feat, depth.shape[1], channels_last)
 
 
 @torch.library.custom_op("aramvs::cost_volume_backward", mutates_args=())
@@ -210,19 +229,21 @@ def _(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, lay
 
 
 def _setup_context(ctx, inputs, output):
-    ref_feat, src_feats, rel, depth, layout = inputs
+    ref_feat, src_feats, rel, depth, layout = inputs[:5]
     ctx.save_for_backward(ref_feat, src_feats, rel, depth)
     ctx.layout = layout
 
 
 def _backward(ctx, grad):
     ref_feat, src_feats, rel, depth = ctx.saved_tensors
-    want_ref, want_src, _, want_depth, _ = ctx.needs_input_grad
+    want_ref, want_src, _, want_depth = ctx.needs_input_grad[:4]
     g_ref, g_src, g_dep = torch.ops.aramvs.cost_volume_backward(
         grad.contiguous(), ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth),
         ctx.layout,
     )
-    return (g_ref if want_ref else None, g_src if want_src else None, None, g_dep if want_depth else None, None)
+    # one entry per input the op was called with (channels_last may have been left to its default)
+    return (g_ref if want_ref else None, g_src if want_src else None, None, g_dep if want_depth else None) \
+        + (None,) * (len(ctx.needs_input_grad) - 4)
 
 
 _cost_volume_op.register_autograd(_backward, setup_context=_setup_context)

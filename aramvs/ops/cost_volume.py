@@ -23,6 +23,7 @@ def homography_warp_variance(
     depth: torch.Tensor,
     *,
     backend: str = "auto",
+    channels_last: bool = False,
 ) -> torch.Tensor:
     """Variance cost volume of the reference and V source views over per-pixel depths.
 
@@ -46,6 +47,9 @@ def homography_warp_variance(
         src_projs: [B, V, 4, 4] the same for the sources.
         depth: [B, D, H, W] depth hypotheses per pixel.
         backend: "auto" (Warp on CUDA; on the CPU the faster one measured), "warp" or "torch".
+        channels_last: return the volume in ``torch.channels_last_3d`` memory (same values;
+            the Warp kernel writes it so directly for B == 1, saving a copy before oneDNN's
+            3D convs).
 
     Returns:
         [B, C, D, H, W] cost volume, differentiable w.r.t. ``ref_feat``, ``src_feats`` and
@@ -57,10 +61,11 @@ def homography_warp_variance(
     _validate(ref_feat, src_feats, ref_proj, src_projs, depth)
     which = resolve(backend, ref_feat.device, "cost_volume")
     if which == "torch":
-        return _ref.homography_warp_variance(ref_feat, src_feats, ref_proj, src_projs, depth)
+        out = _ref.homography_warp_variance(ref_feat, src_feats, ref_proj, src_projs, depth)
+        return out.contiguous(memory_format=torch.channels_last_3d) if channels_last else out
     rel = _ref.relative_projections(ref_proj, src_projs, dtype=ref_feat.dtype)
     rel = rel[:, :, :3, :].reshape(-1, 12).contiguous()
-    return _warp.cost_volume(ref_feat.contiguous(), src_feats.contiguous(), rel, depth.contiguous())
+    return _warp.cost_volume(ref_feat, src_feats, rel, depth.contiguous(), bool(channels_last))
 
 
 def _validate(ref_feat, src_feats, ref_proj, src_projs, depth) -> None:

@@ -95,14 +95,31 @@ class TestHomographyWarpVariance:
 
         assert torch.autograd.gradcheck(f, (inputs["ref_feat"], inputs["src_feats"], inputs["depth"]))
 
+    @pytest.mark.parametrize("case", SMALL[:3], ids=lambda c: c.name)
+    @pytest.mark.parametrize("backend", ["warp", "torch"])
+    def test_channels_last_output_same_values(self, case, backend, layout):
+        """channels_last=True: the same volume in channels_last_3d memory (written directly by
+        the vec4 kernel for B == 1), from channels-last features too, with the same gradients."""
+        inputs = make_inputs(case, seed=3, requires_grad=True)
+        plain = homography_warp_variance(**inputs, backend=backend)
+        cl_inputs = dict(inputs, ref_feat=inputs["ref_feat"].contiguous(memory_format=torch.channels_last))
+        out = homography_warp_variance(**cl_inputs, backend=backend, channels_last=True)
+        assert out.is_contiguous(memory_format=torch.channels_last_3d)
+        torch.testing.assert_close(out, plain, rtol=0, atol=0)
+        g = torch.randn(out.shape, generator=torch.Generator().manual_seed(5))
+        wrt = (inputs["ref_feat"], inputs["src_feats"], inputs["depth"])
+        for a, b in zip(torch.autograd.grad(out, wrt, g), torch.autograd.grad(plain, wrt, g)):
+            torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+
     def test_opcheck_registration(self, layout):
         case = CostVolumeCase("oc", 1, 2, 5, 3, 6, 7, per_pixel=True)
         inp = make_inputs(case, dtype=torch.float64, seed=5)
         rel = relative_projections(inp["ref_proj"], inp["src_projs"])[:, :, :3, :].reshape(-1, 12).contiguous()
         args = (inp["ref_feat"].requires_grad_(), inp["src_feats"].requires_grad_(), rel, inp["depth"].requires_grad_(),
                 layout)
-        torch.library.opcheck(torch.ops.aramvs.cost_volume.default, args,
-                              test_utils=("test_schema", "test_autograd_registration", "test_faketensor"))
+        for extra in ((), (True,)):  # channels_last left to its default, and set
+            torch.library.opcheck(torch.ops.aramvs.cost_volume.default, args + extra,
+                                  test_utils=("test_schema", "test_autograd_registration", "test_faketensor"))
 
     @pytest.mark.parametrize("backend", ["warp", "torch"])
     def test_identity_cameras_fronto_parallel(self, backend, layout):
