@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from aramvs.geometry import upsample_to
+from aramvs.model import fused
 from aramvs.model.config import ModelConfig
 from aramvs.model.layers import ConvBNReLU2d
 
@@ -65,7 +66,10 @@ class ScalarCalculationNetwork(nn.Module):
             last.bias.copy_(torch.tensor(INITIAL_ALPHA_BETA))
 
     def forward(self, image: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        x = self.stem(torch.cat([depth, image], dim=1))
+        x = torch.cat([depth, image], dim=1)
+        if fused.active(self.stem[0][1]) and x.device.type == "cpu":
+            x = x.contiguous(memory_format=torch.channels_last)  # faster oneDNN convs (fused.py)
+        x = self.stem(x)
         x = self.down1(x)
         x = F.relu(x + self.res(x))
         x = self.down2(x)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from aramvs.model import fused
 from aramvs.model.config import ModelConfig
 from aramvs.model.layers import ConvBNReLU2d, DeconvBNReLU2d
 
@@ -107,6 +108,10 @@ class ASPFNet(nn.Module):
         H, W = images.shape[-2:]
         if H % 8 or W % 8:
             raise ValueError(f"ASPFNet needs H and W divisible by 8, got {H}x{W}")
+        if fused.active(self.edb1.down[1]) and images.device.type == "cpu":
+            # oneDNN's 2D convs are ~2x faster on channels-last maps here (the outputs stay
+            # channels-last: same values, other strides)
+            images = images.contiguous(memory_format=torch.channels_last)
         e1 = self.edb1(images)
         e2 = self.edb2(e1)
         e3 = self.edb3(e2)

@@ -9,8 +9,20 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from aramvs.model import fused
 
-class ConvBNReLU2d(nn.Sequential):
+
+class _ConvBNReLU(nn.Sequential):
+    """conv, BatchNorm, ReLU; with gradients off and frozen BatchNorm the three run as one
+    folded conv (:mod:`aramvs.model.fused`), the same function up to rounding."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if fused.active(self[1]):
+            return fused.conv_bn_relu(x, self[0], self[1])
+        return super().forward(x)
+
+
+class ConvBNReLU2d(_ConvBNReLU):
     """Conv2d (no bias) + BatchNorm2d + ReLU; [B, C_in, H, W] -> [B, C_out, H/s, W/s]."""
 
     def __init__(self, in_ch: int, out_ch: int, kernel: int = 3, stride: int = 1, dilation: int = 1):
@@ -22,7 +34,7 @@ class ConvBNReLU2d(nn.Sequential):
         )
 
 
-class DeconvBNReLU2d(nn.Sequential):
+class DeconvBNReLU2d(_ConvBNReLU):
     """ConvTranspose2d (3x3) + BatchNorm2d + ReLU.
 
     With stride 2 (padding 1, output padding 1) the output is exactly twice the input and
@@ -38,7 +50,7 @@ class DeconvBNReLU2d(nn.Sequential):
         )
 
 
-class ConvBNReLU3d(nn.Sequential):
+class ConvBNReLU3d(_ConvBNReLU):
     """Conv3d 3x3x3 (no bias) + BatchNorm3d + ReLU over [B, C, D, H, W]."""
 
     def __init__(self, in_ch: int, out_ch: int, stride: int = 1):
@@ -49,7 +61,7 @@ class ConvBNReLU3d(nn.Sequential):
         )
 
 
-class DeconvBNReLU3d(nn.Sequential):
+class DeconvBNReLU3d(_ConvBNReLU):
     """ConvTranspose3d 3x3x3, stride 2, padding 1, output padding 1 + BatchNorm3d + ReLU.
 
     Doubles D, H and W exactly (Table 2's "TransposeConv3D, S2, P1, OP1").

@@ -104,8 +104,10 @@ class DepthStage(nn.Module):
         if ref_feat.dtype != hypotheses.dtype:
             ref_feat = ref_feat.to(hypotheses.dtype)
             src_feats = src_feats.to(hypotheses.dtype)
+        # the fused U-Net runs channels-last on the CPU: have the kernel write it so
+        cl = isinstance(self.regularise, CostRegUNet3D) and self.regularise.wants_channels_last(ref_feat.device)
         cost = homography_warp_variance(ref_feat, src_feats, ref_proj, src_projs, hypotheses,
-                                        backend=self.backend)
+                                        backend=self.backend, channels_last=cl)
         prob = torch.softmax(self.regularise(cost).to(hypotheses.dtype), dim=1)
         depth, sigma, conf = depth_regression(prob, hypotheses, sigma_scale=self.sigma_scale,
                                               backend=self.backend)

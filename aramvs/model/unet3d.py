@@ -27,6 +27,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from aramvs.model import fused
 from aramvs.model.layers import ConvBNReLU3d, DeconvBNReLU3d, crop_like
 
 
@@ -57,14 +58,26 @@ class CostRegUNet3D(nn.Module):
         self.up = nn.ModuleList(ups)
         self.prob = nn.Conv3d(2 * chans[0], 1, 3, padding=1)
 
+    def wants_channels_last(self, device: torch.device) -> bool:
+        """Whether :meth:`forward` would run channels-last on ``device`` now (the fused
+        inference path on the CPU), so a producer can write the volume that way."""
+        return device.type == "cpu" and fused.active(self.conv0[1])
+
     def forward(self, cost: torch.Tensor) -> torch.Tensor:
         if cost.dim() != 5:
             raise ValueError(f"cost volume must be [B, C, D, H, W], got {list(cost.shape)}")
+        fast = fused.active(self.conv0[1])
+        if self.wants_channels_last(cost.device):
+            # oneDNN's 3D convs are 1.5-2x faster on channels-last volumes here (RESULTS.md)
+            cost = cost.contiguous(memory_format=torch.channels_last_3d)
         feats = [self.conv0(cost)]
         for layer in self.down:
             feats.append(layer(feats[-1]))
         x = feats[-1]
         for j, layer in enumerate(self.up):
             skip = feats[-2 - j]
-            x = torch.cat([crop_like(layer(x), skip), skip], dim=1)
+            x = crop_like(layer(x), skip)
+            if fast and j == len(self.up) - 1:
+                return fused.conv3d_one_channel([x, skip], self.prob.weight, self.prob.bias)
+            x = torch.cat([x, skip], dim=1)
         return self.prob(x).squeeze(1)
