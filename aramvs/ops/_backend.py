@@ -1,7 +1,8 @@
 """Backend dispatch for the public ops: "auto" | "warp" | "torch".
 
 ``"auto"`` picks Warp on CUDA and, on the CPU, whichever backend ``aramvs bench``
-(aramvs/bench/ops.py) measured faster for that op (table below, from bench/RESULTS.md). The runtime configuration's
+(aramvs/bench/ops.py) measured faster for that op (table below, from bench/RESULTS.md),
+with its own entries for when gradients are off (inference). The runtime configuration's
 ``backend`` (``ARAMVS_BACKEND``, see :mod:`aramvs.runtime`) overrides "auto" for the whole
 process (useful for A/B runs).
 """
@@ -17,6 +18,13 @@ CPU_AUTO: dict[str, str] = {
     "adia_hypotheses": "warp",
     "depth_regression": "torch",
     "fusion": "warp",
+}
+# ... and where it differs with gradients off (inference: the forward alone counts). Depth
+# regression's Warp forward is even with torch's on a quiet CPU but is one launch instead of
+# ~20 small parallel torch ops, which cost ~10x more when other work shares the cores
+# (whole model: 700 -> 75 ms over the four stages; RESULTS.md, "CPU inference profile").
+CPU_AUTO_NO_GRAD: dict[str, str] = {
+    "depth_regression": "warp",
 }
 
 
@@ -34,6 +42,8 @@ def resolve(backend: str, device: torch.device, op: str) -> str:
         if device.type == "cuda":
             return "warp" if _launch.available(device) else "torch"
         choice = CPU_AUTO.get(op, "torch")
+        if not torch.is_grad_enabled():
+            choice = CPU_AUTO_NO_GRAD.get(op, choice)
         if choice == "warp" and not _launch.available(device):
             return "torch"
         return choice

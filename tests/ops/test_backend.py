@@ -11,7 +11,7 @@ from aramvs.kernels import _launch
 from aramvs.ops import (_cost_volume_torch, _cost_volume_warp, _fusion_torch, _fusion_warp, _hypotheses_torch,
                         _hypotheses_warp, adia_hypotheses, depth_regression, fuse_depth_maps,
                         homography_warp_variance)
-from aramvs.ops._backend import CPU_AUTO
+from aramvs.ops._backend import CPU_AUTO, CPU_AUTO_NO_GRAD
 from aramvs.bench import cases_fusion, cases_hypotheses
 from aramvs.bench.cases_cost_volume import CostVolumeCase, make_inputs
 
@@ -78,6 +78,8 @@ def test_every_op_has_a_cpu_choice():
 def test_auto_on_the_cpu_runs_the_measured_choice(spied, op):
     with runtime.override(backend="auto"):
         assert spied(op, "auto") == {CPU_AUTO[op]}
+        with torch.no_grad():  # inference has its own table where it differs
+            assert spied(op, "auto") == {CPU_AUTO_NO_GRAD.get(op, CPU_AUTO[op])}
 
 
 @pytest.mark.parametrize("op", list(OPS))
