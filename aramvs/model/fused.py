@@ -9,8 +9,9 @@ What it does differently (all measured on the 2-core CPU, bench/RESULTS.md "CPU 
 profile, 2026-12-17"):
 
 * BatchNorm is folded into the conv's weight and bias (one pass over the activations less);
-  the fold is recomputed at every call from the current parameters and statistics (a few
-  thousand numbers), so nothing is cached and a later ``load_state_dict`` just works.
+  the folded weights are cached on the conv and recomputed as soon as a parameter or
+  statistic is replaced or written in place (``load_state_dict``, an optimizer step), see
+  :func:`_folded`.
 * Convs on float32 CPU tensors call oneDNN directly, with the ReLU fused into the conv
   (``torch.ops.mkldnn._convolution_pointwise`` / ``_convolution_transpose_pointwise``, the
   ops torch.compile's CPU backend emits): torch's backend heuristic sends batch-1 volumes
