@@ -3,8 +3,10 @@
 Features (SIFT), matching (exhaustive for up to --exhaustive-max images, sequential for
 more, e.g. video frames), incremental mapping, undistortion, then the MVSNet scene layout
 (images/, cams/ in sorted image-name order, image_names.txt, pair.txt, depth ranges from
-the sparse points). Images that do not register are listed and left out; of several
-disconnected models the largest is used. Work files go to --work (default SCENE_sfm).
+the sparse points). When fewer than --retry-below of the images register, a second pass
+with denser features and looser registration runs, and the pass that registers more is
+used. Images that do not register are listed and left out; of several disconnected models
+the largest is used. Work files go to --work (default SCENE_sfm).
 
   aramvs sfm photos/ --out scenes/mine
   aramvs reconstruct scenes/mine --out out/mine     (or: aramvs reconstruct --images photos/ --out out/mine)
@@ -41,6 +43,15 @@ def add_sfm_arguments(g) -> None:
                    help=f"SIFT peak threshold; lower finds more features on weak texture (default {d.peak_threshold:.4g})")
     g.add_argument("--min-inliers", type=int, default=d.min_inliers,
                    help=f"least 2D-3D inliers to register an image (default {d.min_inliers})")
+    g.add_argument("--fixed-distortion", action="store_true",
+                   help="keep the camera model's distortion at zero (no refinement)")
+    g.add_argument("--retry-below", type=float, default=d.retry_below,
+                   help=f"when fewer than this share of the images registers, a second pass with denser "
+                        f"features (peak threshold {d.retry_peak_threshold:g}) and min inliers "
+                        f"{d.retry_min_inliers} runs (distortion fixed for long lenses); 0: none "
+                        f"(default {d.retry_below:g})")
+    g.add_argument("--sfm-threads", type=int, default=d.num_threads,
+                   help="CPU threads of COLMAP (default: all)")
     g.add_argument("--seed", type=int, default=d.seed, help=f"random seed of COLMAP (default {d.seed})")
     g.add_argument("--undistort-max-size", type=int, default=d.undistort_max_size,
                    help="longer side of the undistorted scene images (default: keep)")
@@ -54,7 +65,9 @@ def sfm_config_from_args(args):
     return SfMConfig(camera_model=args.camera_model, camera_mode=args.camera_mode, focal_factor=args.focal_factor,
                      max_image_size=args.max_image_size, max_features=args.max_features,
                      peak_threshold=args.peak_threshold, matcher=args.matcher, exhaustive_max=args.exhaustive_max,
-                     sequential_overlap=args.overlap, min_inliers=args.min_inliers, seed=args.seed,
+                     sequential_overlap=args.overlap, min_inliers=args.min_inliers,
+                     refine_distortion=not args.fixed_distortion, retry_below=args.retry_below,
+                     num_threads=args.sfm_threads, seed=args.seed,
                      undistort_max_size=args.undistort_max_size)
 
 

@@ -1,7 +1,7 @@
 """Settings of the structure-from-motion front end (one frozen dataclass)."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from aramvs.errors import ConfigError
 
@@ -37,6 +37,19 @@ class SfMConfig:
             matches on wide baselines, e.g. sparse rings of views).
         min_inliers: least 2D-3D inliers to register an image (COLMAP's default is 30;
             15 lets images of sparse, weakly textured sets join).
+        refine_distortion: bundle adjustment and pose estimation refine the camera model's
+            distortion terms; False keeps them at zero.
+        retry_below: when the first pass registers fewer than this share of the usable
+            images, a second pass runs with the more permissive settings of
+            :meth:`retry_config`, and the pass that registers more images is used
+            (0: no second pass).
+        retry_peak_threshold: the second pass's SIFT threshold (denser features on weak
+            texture; matching takes longer).
+        retry_min_inliers: the second pass's least 2D-3D inliers to register an image.
+        narrow_focal_factor: the second pass also fixes distortion at zero when the first
+            pass's focal length is at least this times the longer image side (2: a field of
+            view under ~28 degrees, where radial distortion and focal length cannot be told
+            apart and the distortion term runs off).
         min_images: fewer input images, or registered images, is an error.
         seed: random seed of COLMAP's RANSAC and mapper (reproducible models).
         num_threads: CPU threads (-1: all).
@@ -55,6 +68,11 @@ class SfMConfig:
     sequential_overlap: int = 10
     guided_matching: bool = True
     min_inliers: int = 15
+    refine_distortion: bool = True
+    retry_below: float = 0.8
+    retry_peak_threshold: float = 0.001
+    retry_min_inliers: int = 10
+    narrow_focal_factor: float = 2.0
     min_images: int = 3
     seed: int = 0
     num_threads: int = -1
@@ -70,7 +88,14 @@ class SfMConfig:
             raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, got {self.matcher!r}")
         if not self.focal_factor > 0:
             raise ConfigError(f"focal_factor must be > 0, got {self.focal_factor}")
-        for name in ("max_image_size", "max_features", "exhaustive_max", "sequential_overlap", "min_inliers"):
+        if not 0 <= self.retry_below <= 1:
+            raise ConfigError(f"retry_below must be in [0, 1] (a share of the images; 0: no retry), got {self.retry_below}")
+        if not self.retry_peak_threshold > 0:
+            raise ConfigError(f"retry_peak_threshold must be > 0, got {self.retry_peak_threshold}")
+        if not self.narrow_focal_factor > 0:
+            raise ConfigError(f"narrow_focal_factor must be > 0, got {self.narrow_focal_factor}")
+        for name in ("max_image_size", "max_features", "exhaustive_max", "sequential_overlap", "min_inliers",
+                     "retry_min_inliers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.min_images < 2:
@@ -90,6 +115,22 @@ class SfMConfig:
         if self.matcher != "auto":
             return self.matcher
         return "exhaustive" if num_images <= self.exhaustive_max else "sequential"
+
+    def wants_retry(self, registered: int, usable: int) -> bool:
+        """Whether a first pass that registered ``registered`` of ``usable`` images gets a
+        second, more permissive one."""
+        return self.retry_below > 0 and registered < self.retry_below * usable
+
+    def retry_config(self, focal_factor: float | None = None) -> "SfMConfig":
+        """The second pass's settings: denser features (``retry_peak_threshold``), fewer
+        inliers to register an image (``retry_min_inliers``), never looser than this
+        config; distortion fixed at zero when the first pass's focal length was
+        ``focal_factor`` >= ``narrow_focal_factor`` times the longer image side (None: no
+        model, distortion as configured). The result does not retry again."""
+        narrow = focal_factor is not None and focal_factor >= self.narrow_focal_factor
+        return replace(self, peak_threshold=min(self.peak_threshold, self.retry_peak_threshold),
+                       min_inliers=min(self.min_inliers, self.retry_min_inliers),
+                       refine_distortion=self.refine_distortion and not narrow, retry_below=0.0)
 
 
 __all__ = ["SfMConfig", "CAMERA_MODELS", "CAMERA_MODES", "MATCHERS"]

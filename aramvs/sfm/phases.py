@@ -132,6 +132,8 @@ def map_images(pycolmap, db: Path, images_dir: Path, out: Path, n_images: int, c
     opts.random_seed = config.seed
     opts.num_threads = config.num_threads
     opts.mapper.abs_pose_min_num_inliers = config.min_inliers
+    opts.ba_refine_extra_params = config.refine_distortion
+    opts.mapper.abs_pose_refine_extra_params = config.refine_distortion
     opts.min_model_size = min(opts.min_model_size, config.min_images)
     opts.extract_colors = True
     bar = tqdm(total=n_images, desc="sfm mapping", unit="image", dynamic_ncols=True, disable=not progress)

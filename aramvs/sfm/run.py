@@ -41,8 +41,9 @@ from aramvs.sfm.phases import exif_focals, extract_features, map_images, match_p
 
 _MARKER = ".aramvs-sfm"
 _WORK_FILES = ("database.db", "database.db-wal", "database.db-shm", "summary.json", "pairs.txt")
-_WORK_DIRS = ("sparse", "dense")
-_SUMMARY_VERSION = 1
+_RETRY_DIR = "retry"
+_WORK_DIRS = ("sparse", "dense", _RETRY_DIR)
+_SUMMARY_VERSION = 2
 
 
 def import_pycolmap():
@@ -74,7 +75,10 @@ class SfMResult:
             verified two-view geometry.
         seconds: time of each phase.
         notes: what a user should know (left-out images, several models, priors, resizes).
-        config: the settings used.
+        config: the settings of the pass whose model is used.
+        retried: the first pass registered too few images (``retry_below``) and a second,
+            more permissive one ran (its phases are in ``seconds`` as ``"retry ..."``, its
+            work files in ``work_dir/retry``); the notes say which pass is used.
         reused: the result of an earlier run with the same images and settings.
     """
 
@@ -95,6 +99,7 @@ class SfMResult:
     seconds: dict[str, float]
     notes: list[str] = field(default_factory=list)
     config: dict = field(default_factory=dict)
+    retried: bool = False
     reused: bool = False
 
     @property
@@ -158,6 +163,77 @@ def _prepare(scene_dir: Path, work_dir: Path, images_dir: Path, overwrite: bool)
     (work_dir / _MARKER).write_text("work files of aramvs sfm (safe to delete)\n")
 
 
+@dataclass(frozen=True, eq=False)
+class _Pass:
+    """Features, matching and mapping with one config, in ``folder`` (database, sparse/)."""
+
+    folder: Path
+    config: SfMConfig
+    matcher: str
+    pairs: int
+    verified: int
+    partners: dict[str, int]
+    best_match: dict[str, tuple[int, str]]
+    models: dict
+    seconds: dict[str, float]
+
+    @property
+    def order(self) -> list:
+        """Model ids, most registered images (then points) first."""
+        return sorted(self.models, key=lambda k: (self.models[k].num_reg_images(), self.models[k].num_points3D()),
+                      reverse=True)
+
+    @property
+    def counts(self) -> list[int]:
+        return [self.models[k].num_reg_images() for k in self.order]
+
+    @property
+    def best_id(self):
+        return self.order[0]
+
+    @property
+    def best(self):
+        return self.models[self.best_id]
+
+    @property
+    def registered(self) -> list[str]:
+        if not self.models:
+            return []
+        return sorted(self.best.images[i].name for i in self.best.reg_image_ids())
+
+    @property
+    def num_registered(self) -> int:
+        return self.counts[0] if self.models else 0
+
+    @property
+    def focal_factor(self) -> float | None:
+        """The largest model's longest focal length over the longer image side (None: no model)."""
+        if not self.models:
+            return None
+        return max(float(c.mean_focal_length()) / max(c.width, c.height) for c in self.best.cameras.values())
+
+
+def _run_pass(pycolmap, images: InputImages, folder: Path, config: SfMConfig, groups: list[list[str]],
+              progress: bool) -> _Pass:
+    folder.mkdir(parents=True, exist_ok=True)
+    pycolmap.set_random_seed(config.seed)
+    db = folder / "database.db"
+    seconds = {}
+    t0 = time.perf_counter()
+    extract_features(pycolmap, db, images, groups, config, config.camera_mode == "per-image", progress)
+    seconds["features"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    matcher = config.matcher_for(len(images.images))
+    n_pairs = match_pairs(pycolmap, db, folder, images.names, matcher, config, progress)
+    partners, best_match, n_verified = verified_pairs(pycolmap, db)
+    seconds["matching"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    models = map_images(pycolmap, db, images.folder, folder / "sparse", len(images.images), config, progress) \
+        if n_verified else {}
+    seconds["mapping"] = time.perf_counter() - t0
+    return _Pass(folder, config, matcher, n_pairs, n_verified, partners, best_match, dict(models), seconds)
+
+
 def default_work_dir(scene_dir: str | Path) -> Path:
     """``SCENE_sfm`` beside the scene folder ``SCENE``."""
     scene_dir = Path(scene_dir)
@@ -219,9 +295,7 @@ def run_sfm(images_dir: str | Path, scene_dir: str | Path, config: SfMConfig = S
         note(f"images come in {len(sizes)} sizes: " + ", ".join(f"{w}x{h} ({n})" for (h, w), n in sizes.most_common())
              + "; each size gets its own camera and the scene is resized to the most common size")
     seconds: dict[str, float] = {}
-    db = work / "database.db"
     with _colmap_log(pycolmap, verbose):
-        pycolmap.set_random_seed(config.seed)
         t0 = time.perf_counter()
         reader = pycolmap.ImageReaderOptions()
         reader.camera_model = config.camera_model
@@ -235,34 +309,40 @@ def run_sfm(images_dir: str | Path, scene_dir: str | Path, config: SfMConfig = S
             note(f"{which} no EXIF focal length: their focal length starts from {config.focal_factor:g} x the "
                  f"longer image side{example} and is refined by bundle adjustment")
         groups = camera_groups(images, config.camera_mode, exif)
-        extract_features(pycolmap, db, images, groups, config, config.camera_mode == "per-image", progress)
-        seconds["features"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        matcher = config.matcher_for(len(images.images))
-        n_pairs = match_pairs(pycolmap, db, work, images.names, matcher, config, progress)
-        partners, best_match, n_verified = verified_pairs(pycolmap, db)
-        seconds["matching"] = time.perf_counter() - t0
+        t_exif = time.perf_counter() - t0
+        run = _run_pass(pycolmap, images, work, config, groups, progress)
+        seconds.update(run.seconds)
+        seconds["features"] += t_exif
+        retried = config.wants_retry(run.num_registered, len(images.images))
+        if retried:
+            retry_cfg = config.retry_config(run.focal_factor)
+            changes = [f"peak threshold {retry_cfg.peak_threshold:g}", f"min inliers {retry_cfg.min_inliers}"]
+            if retry_cfg.refine_distortion != config.refine_distortion:
+                changes.append(f"distortion fixed at zero (focal length {run.focal_factor:.1f} x the longer side: "
+                               "too narrow a field of view to tell distortion from focal length)")
+            first = f"{run.num_registered} of {len(images.images)} images" + (
+                f" (models of {', '.join(map(str, run.counts))})" if len(run.counts) > 1 else "")
+            again = _run_pass(pycolmap, images, work / _RETRY_DIR, retry_cfg, groups, progress)
+            seconds.update({f"retry {k}": v for k, v in again.seconds.items()})
+            better = again.num_registered > run.num_registered
+            note(f"the first pass registered {first}; a second pass with {', '.join(changes)} registered "
+                 f"{again.num_registered}" + ("" if better else "; the first pass is kept"))
+            if better:
+                run = again
+        matcher, n_pairs, n_verified, models = run.matcher, run.pairs, run.verified, run.models
+        partners, best_match = run.partners, run.best_match
         if n_verified == 0:
             raise SfMError(f"{images_dir}: no pair of the {len(images.images)} images shares enough matching "
                            "features; the photos must overlap (same scene, 60-80 % in common between neighbours)")
-
-        t0 = time.perf_counter()
-        models = map_images(pycolmap, db, images_dir, work / "sparse", len(images.images), config, progress)
-        seconds["mapping"] = time.perf_counter() - t0
         if not models:
             raise SfMError(f"{images_dir}: COLMAP found no initial image pair ({n_verified} verified pairs of "
                            f"{n_pairs}); the photos need more overlap or texture (or try camera mode 'per-image', "
                            "a lower peak threshold, or matcher 'exhaustive')")
-        order = sorted(models, key=lambda k: (models[k].num_reg_images(), models[k].num_points3D()), reverse=True)
-        best_id = order[0]
-        rec = models[best_id]
-        registered = sorted(rec.images[i].name for i in rec.reg_image_ids())
-        counts = [models[k].num_reg_images() for k in order]
+        best_id, rec, registered, counts = run.best_id, run.best, run.registered, run.counts
         if len(models) > 1:
             note(f"COLMAP found {len(models)} disconnected models ({', '.join(map(str, counts))} images); using the "
                  f"largest ({counts[0]} images): the others share too few matches with it")
-        in_other = {rec2.images[i].name for k in order[1:] for rec2 in [models[k]] for i in rec2.reg_image_ids()}
+        in_other = {rec2.images[i].name for k in run.order[1:] for rec2 in [models[k]] for i in rec2.reg_image_ids()}
         unregistered = []
         for name in images.names:
             if name in registered:
@@ -284,7 +364,7 @@ def run_sfm(images_dir: str | Path, scene_dir: str | Path, config: SfMConfig = S
         cameras = [{"id": int(cid), "model": cam.model_name if hasattr(cam, "model_name") else str(cam.model),
                     "width": int(cam.width), "height": int(cam.height), "params": [float(x) for x in cam.params]}
                    for cid, cam in sorted(rec.cameras.items())]
-        model_dir = work / "sparse" / str(best_id)
+        model_dir = run.folder / "sparse" / str(best_id)
 
         t0 = time.perf_counter()
         undistort(pycolmap, model_dir, images_dir, work / "dense", registered, config, progress)
@@ -306,7 +386,8 @@ def run_sfm(images_dir: str | Path, scene_dir: str | Path, config: SfMConfig = S
                        models=counts, points=int(rec.num_points3D()),
                        reprojection_error=float(rec.compute_mean_reprojection_error()), cameras=cameras,
                        no_exif=no_exif, matcher=matcher, pairs=n_pairs, verified_pairs=n_verified,
-                       seconds=seconds, notes=notes, config=config.to_dict())
+                       seconds=seconds, notes=notes, config=run.config.to_dict(),
+                       retried=retried)
     write_text_atomic(work / "summary.json", json.dumps({"fingerprint": fp, "result": result.to_dict()}, indent=1))
     return result
 
