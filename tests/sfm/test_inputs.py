@@ -100,7 +100,10 @@ class TestPairs:
 class TestConfig:
     @pytest.mark.parametrize("kw,msg", [({"matcher": "vocab"}, "matcher"), ({"camera_model": "FISHEYE"}, "camera_model"),
                                         ({"min_images": 1}, "min_images"), ({"focal_factor": 0}, "focal_factor"),
-                                        ({"max_features": 0}, "max_features"), ({"peak_threshold": -1}, "peak")])
+                                        ({"max_features": 0}, "max_features"), ({"peak_threshold": -1}, "peak"),
+                                        ({"retry_below": 1.5}, "retry_below"), ({"retry_min_inliers": 0}, "retry_min"),
+                                        ({"retry_peak_threshold": 0}, "retry_peak"),
+                                        ({"narrow_focal_factor": 0}, "narrow_focal")])
     def test_bad_settings(self, kw, msg):
         with pytest.raises(ConfigError, match=msg):
             SfMConfig(**kw)
@@ -109,6 +112,26 @@ class TestConfig:
         cfg = SfMConfig(exhaustive_max=50)
         assert cfg.matcher_for(50) == "exhaustive" and cfg.matcher_for(51) == "sequential"
         assert SfMConfig(matcher="sequential").matcher_for(5) == "sequential"
+
+    def test_retry_only_below_the_share(self):
+        cfg = SfMConfig()  # 0.8
+        assert cfg.wants_retry(3, 16) and cfg.wants_retry(12, 16)
+        assert not cfg.wants_retry(13, 16) and not cfg.wants_retry(16, 16)
+        assert not SfMConfig(retry_below=0).wants_retry(0, 16)
+
+    def test_retry_config_is_looser_and_final(self):
+        cfg = SfMConfig()
+        wide, narrow, none = cfg.retry_config(1.2), cfg.retry_config(5.0), cfg.retry_config(None)
+        for r in (wide, narrow, none):
+            assert r.peak_threshold == cfg.retry_peak_threshold < cfg.peak_threshold
+            assert r.min_inliers == cfg.retry_min_inliers < cfg.min_inliers
+            assert r.retry_below == 0 and not r.wants_retry(0, 16)
+            assert (r.max_features, r.matcher, r.seed) == (cfg.max_features, cfg.matcher, cfg.seed)
+        assert wide.refine_distortion and none.refine_distortion and not narrow.refine_distortion
+        assert cfg.retry_config(2.0).refine_distortion is False  # the threshold itself is narrow
+        loose = SfMConfig(peak_threshold=1e-4, min_inliers=5)  # a user's looser settings stay
+        assert (loose.retry_config(1.0).peak_threshold, loose.retry_config(1.0).min_inliers) == (1e-4, 5)
+        assert not SfMConfig(refine_distortion=False).retry_config(1.0).refine_distortion
 
 
 class TestOutputsAndDependency:

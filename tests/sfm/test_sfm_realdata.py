@@ -49,3 +49,24 @@ def test_temple_subset_from_photos_alone(temple):
     assert err["median_rotation_deg"] < 1.0
     assert err["median_centre_error"] < 0.01 * diameter
     assert summary["report_metrics"]["points"] > 1000
+
+
+def test_dino_ring_registers_through_the_second_pass(shared_data, tmp_path):
+    """The texture-poor dino ring (long lens, 22.5 degrees between views): the first pass
+    registers a few views only; the second (denser features, looser registration,
+    distortion fixed for the long lens) registers the whole ring, within the targets."""
+    from aramvs.sfm import run_sfm
+
+    ref = shared_data / "middlebury_dinoSparseRing"
+    if not ref.is_dir():
+        pytest.skip(f"{ref} not found")
+    shutil.copytree(ref / "images", tmp_path / "photos")
+    notes = []
+    res = run_sfm(tmp_path / "photos", tmp_path / "scene", progress=False, notify=notes.append)
+    assert res.retried and not res.config["refine_distortion"] and "distortion fixed at zero" in "\n".join(notes)
+    assert len(res.registered) == 16 and not res.unregistered
+    assert [c["params"][-1] for c in res.cameras] == [0.0]  # SIMPLE_RADIAL's k stayed at zero
+    err = eval_cameras(tmp_path / "scene", ref)
+    assert err["matched"] == 16
+    assert err["median_rotation_deg"] < 1.0
+    assert err["median_centre_error_rel"] < 0.01  # of the ring's diameter

@@ -59,14 +59,19 @@ def test_registered_and_left_out(sfm_run):
     assert res.matcher == "exhaustive" and res.pairs == 11 * 10 // 2
     assert len(res.no_exif) == 11
     assert res.registered_fraction == pytest.approx(7 / 11)
-    assert set(res.seconds) == {"features", "matching", "mapping", "undistortion", "scene"}
+    # 7 of 11 (< 80 %, by design here): a second pass ran, found no more and the first is kept
+    assert res.retried and res.config["retry_below"] == 0.8
+    assert set(res.seconds) == {"features", "matching", "mapping", "undistortion", "scene",
+                                "retry features", "retry matching", "retry mapping"}
 
 
 def test_notes_tell_the_user(sfm_run):
     text = "\n".join(sfm_run["notes"])
     assert sfm_run["notes"] == sfm_run["res"].notes
     for needle in ("notes.txt", "no EXIF focal length", "2 sizes", "2 disconnected models", "using the largest (7",
-                   "4 of 11 images did not register", "noise.png", "1 is resized to the most common"):
+                   "4 of 11 images did not register", "noise.png", "1 is resized to the most common",
+                   "the first pass registered 7 of 11 images (models of 7, 3); a second pass with peak threshold "
+                   "0.001, min inliers 10 registered 7; the first pass is kept"):
         assert needle in text, needle
 
 
