@@ -16,8 +16,10 @@ baseline is (near) zero or whose optical axes differ by more than ``max_axis_ang
 excluded.
 
 Depth ranges: from points, the ``percentiles`` (1, 99) of the depths of the points a view
-sees, times ``near_factor`` / ``far_factor`` (0.75 / 1.25: MVSNet's colmap2mvsnet
-margins, which keep surfaces a sparse model misses, e.g. the floor, inside the range);
+sees, times ``near_factor`` / ``far_factor`` (0.9 / 1.1, a 10 % relative margin; the
+percentiles drop outlying points, the margin covers surface the sparse points miss).
+MVSNet's colmap2mvsnet uses 0.75 / 1.25, which on an SfM ring around a small object
+(Middlebury dino) made the range 2.2x the calibrated one and the fused cloud collapse;
 from a bounding box, the nearest and farthest corner depths times 0.95 / 1.05.
 """
 from __future__ import annotations
@@ -147,13 +149,25 @@ def select_sources(scores: np.ndarray, num_src: int = 10, *, min_score: float = 
 
 
 def depth_range_from_points(z: np.ndarray, *, percentiles: tuple[float, float] = (1.0, 99.0),
-                            near_factor: float = 0.75, far_factor: float = 1.25) -> tuple[float, float] | None:
+                            near_factor: float = 0.9, far_factor: float = 1.1) -> tuple[float, float] | None:
     """Robust depth range of one view from the depths ``z`` of the points it sees.
+
+    Args:
+        z: depths of the view's sparse points (non-finite and non-positive ones are ignored).
+        percentiles: (low, high) in percent; points outside them do not widen the range.
+        near_factor, far_factor: relative margins applied to the low / high percentile.
+
+    Raises:
+        ConfigError: unless 0 <= low < high <= 100 and 0 < near_factor <= 1 <= far_factor.
 
     Returns:
         ``(percentile_lo * near_factor, percentile_hi * far_factor)`` over positive depths,
         or None when no point lies in front of the camera.
     """
+    if not 0 <= percentiles[0] < percentiles[1] <= 100:
+        raise ConfigError(f"percentiles must satisfy 0 <= low < high <= 100, got {percentiles}")
+    if not 0 < near_factor <= 1 <= far_factor:
+        raise ConfigError(f"need 0 < near_factor <= 1 <= far_factor, got {near_factor}, {far_factor}")
     z = np.asarray(z, dtype=np.float64)
     z = z[np.isfinite(z) & (z > 0)]
     if z.size == 0:

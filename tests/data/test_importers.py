@@ -242,8 +242,8 @@ class TestImportColmap:
             np.testing.assert_allclose(cam.K, [[f, 0, cx - 0.5], [0, f, cy - 0.5], [0, 0, 1]])
             seen = np.array([xyz for xyz, tr in m["points"].values() if by_name[name] in tr])
             z = seen @ cam.E[2, :3] + cam.E[2, 3]
-            assert cam.depth_min == pytest.approx(np.percentile(z, 1) * 0.75)
-            assert cam.depth_max == pytest.approx(np.percentile(z, 99) * 1.25)
+            assert cam.depth_min == pytest.approx(np.percentile(z, 1) * 0.9)
+            assert cam.depth_max == pytest.approx(np.percentile(z, 99) * 1.1)
         # cameras 10 degrees apart on an arc: the nearest ones score highest
         first = [sc.sources(v)[0] for v in range(5)]
         assert all(abs(s - v) == 1 for v, s in enumerate(first))

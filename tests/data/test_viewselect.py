@@ -63,11 +63,26 @@ class TestDepthRangeFromPoints:
         z[:5] = [-1, np.nan, 0, 100, 1e-3]
         lo, hi = depth_range_from_points(z)
         zz = z[np.isfinite(z) & (z > 0)]
-        assert lo == pytest.approx(np.percentile(zz, 1) * 0.75) and hi == pytest.approx(np.percentile(zz, 99) * 1.25)
+        assert lo == pytest.approx(np.percentile(zz, 1) * 0.9) and hi == pytest.approx(np.percentile(zz, 99) * 1.1)
         assert depth_range_from_points(z, percentiles=(0, 100), near_factor=1, far_factor=1) == (zz.min(), zz.max())
         assert depth_range_from_points(np.array([-1.0])) is None
         lo, hi = depth_range_from_points(np.array([2.0]))
-        assert lo == 1.5 and hi == 2.5
+        assert lo == pytest.approx(1.8) and hi == pytest.approx(2.2)
+
+    def test_outliers_do_not_widen(self, rng):
+        # a surface at depths 2..3 seen through 300 points, plus one stray point far behind and one
+        # just in front of the camera (bad triangulations): the range stays within 10 % of the surface
+        # (the old 0.75 / 1.25 margins gave 1.5..3.75)
+        z = np.concatenate([rng.uniform(2, 3, 300), [40.0, 0.05]])
+        lo, hi = depth_range_from_points(z)
+        assert 2 * 0.9 <= lo < 2.0 and 3.0 < hi <= 3 * 1.1
+        assert depth_range_from_points(z[:300]) == pytest.approx((lo, hi), rel=0.01)
+
+    @pytest.mark.parametrize("kw", [dict(percentiles=(99, 1)), dict(percentiles=(-1, 99)), dict(near_factor=1.1),
+                                    dict(far_factor=0.9), dict(near_factor=0.0)])
+    def test_bad_parameters(self, kw):
+        with pytest.raises(ConfigError):
+            depth_range_from_points(np.array([1.0, 2.0]), **kw)
 
 
 class TestDepthRangeFromBox:

@@ -11,8 +11,9 @@ centres on integers, so ``pixel_offset`` (0.5) is subtracted from the principal 
 
 Sources: MVSNet's score over shared points (:func:`~aramvs.data.viewselect.score_pairs_from_points`,
 theta0 5, sigma1 1, sigma2 10, the 10 best with a positive score). Depth range per view:
-the 1st and 99th percentiles of the depths of the points it sees, times 0.75 and 1.25
-(colmap2mvsnet's margins); a view that sees no point in front of it falls back to all
+the 1st and 99th percentiles of the depths of the points it sees, times 0.9 and 1.1
+(:func:`~aramvs.data.viewselect.depth_range_from_points`; colmap2mvsnet's 0.75 and 1.25
+made SfM ranges about 2x too wide); a view that sees no point in front of it falls back to all
 points in front of it that project into its image.
 """
 from __future__ import annotations
@@ -59,7 +60,7 @@ def pinhole_intrinsics(cam: ColmapCamera, where: Path, *, pixel_offset: float = 
 
 def import_colmap(model_dir: str | Path, images_dir: str | Path, out_dir: str | Path, *, format: str = "auto",
                   scoring: ViewScoring = ViewScoring(), percentiles: tuple[float, float] = (1.0, 99.0),
-                  near_factor: float = 0.75, far_factor: float = 1.25, num_planes: int = 192,
+                  near_factor: float = 0.9, far_factor: float = 1.1, num_planes: int = 192,
                   depth_range: tuple[float, float] | None = None, pixel_offset: float = 0.5,
                   resize_mismatched: bool = False, overwrite: bool = False, progress: bool = True) -> Path:
     """Convert a COLMAP sparse model and its (undistorted) images to a new scene folder.
