@@ -29,31 +29,38 @@ from pathlib import Path
 import numpy as np
 
 
-def _encode_depth(d: np.ndarray):
+def _steps(bits: int) -> int:
+    if not 8 <= bits <= 16:
+        raise SystemExit(f"--depth-bits {bits}: must be 8 ... 16")
+    return 2**bits - 2  # code 0 = no depth, codes 1 .. steps + 1 span [lo, hi]
+
+
+def _encode_depth(d: np.ndarray, steps: int = 65534):
     valid = np.isfinite(d) & (d > 0)
     if not valid.any():
         return np.zeros(d.shape, np.uint16), 0.0, 0.0
     lo, hi = float(d[valid].min()), float(d[valid].max())
     span = max(hi - lo, 1e-12)
     code = np.zeros(d.shape, np.uint16)
-    code[valid] = 1 + np.round((d[valid] - lo) / span * 65534).astype(np.uint16)
+    code[valid] = 1 + np.round((d[valid] - lo) / span * steps).astype(np.uint16)
     return code, lo, hi
 
 
-def _decode_depth(code: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def _decode_depth(code: np.ndarray, lo: float, hi: float, steps: int = 65534) -> np.ndarray:
     d = np.zeros(code.shape, np.float32)
     v = code > 0
-    d[v] = lo + (code[v].astype(np.float64) - 1) / 65534 * (hi - lo)
+    d[v] = lo + (code[v].astype(np.float64) - 1) / steps * (hi - lo)
     return d
 
 
-def pack_scene(scene: Path, dest: Path) -> int:
+def pack_scene(scene: Path, dest: Path, depth_bits: int = 16) -> int:
     import cv2
 
     from aramvs.data.pfm import read_pfm
 
+    steps = _steps(depth_bits)
     blobs: dict[str, np.ndarray] = {}
-    meta = {"name": scene.name, "depth_format": "png16", "views": []}
+    meta = {"name": scene.name, "depth_format": "png16", "depth_steps": steps, "views": []}
     for img in sorted((scene / "images").iterdir()):
         vid = img.stem
         if img.suffix.lower() in (".jpg", ".jpeg"):
@@ -65,7 +72,7 @@ def pack_scene(scene: Path, dest: Path) -> int:
                 raise SystemExit(f"{img}: could not encode as JPEG")
             blobs[f"img_{vid}"] = jpg.reshape(-1)
         depth = read_pfm(scene / "depths" / f"{vid}.pfm")
-        code, lo, hi = _encode_depth(np.asarray(depth, np.float32))
+        code, lo, hi = _encode_depth(np.asarray(depth, np.float32), steps)
         ok, png = cv2.imencode(".png", code, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         if not ok:
             raise SystemExit(f"{scene / 'depths' / vid}.pfm: could not encode as PNG")
@@ -76,6 +83,10 @@ def pack_scene(scene: Path, dest: Path) -> int:
         blobs[f"cam_{vid}"] = np.frombuffer((scene / "cams" / f"{vid}_cam.txt").read_bytes(), np.uint8)
         meta["views"].append({"id": vid, "depth_lo": lo, "depth_hi": hi})
     blobs["pair"] = np.frombuffer((scene / "pair.txt").read_bytes(), np.uint8)
+    return _write_pack(blobs, meta, dest)
+
+
+def _write_pack(blobs: dict, meta: dict, dest: Path) -> int:
     blobs["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     buf = io.BytesIO()
     np.savez(buf, **blobs)  # every blob is compressed already
@@ -94,6 +105,7 @@ def unpack_scene(packed: Path, root: Path) -> Path:
     meta = json.loads(bytes(z["meta"]).decode())
     if meta.get("depth_format") != "png16":
         raise SystemExit(f"{packed}: packed with an older format; pack it again")
+    steps = int(meta.get("depth_steps", 65534))
     out = root / meta["name"]
     for sub in ("images", "depths", "cams", "masks"):
         (out / sub).mkdir(parents=True, exist_ok=True)
@@ -101,12 +113,40 @@ def unpack_scene(packed: Path, root: Path) -> Path:
         vid = v["id"]
         (out / "images" / f"{vid}.jpg").write_bytes(bytes(z[f"img_{vid}"]))
         code = cv2.imdecode(z[f"depth_{vid}"], cv2.IMREAD_UNCHANGED)
-        write_pfm(out / "depths" / f"{vid}.pfm", _decode_depth(code, v["depth_lo"], v["depth_hi"]))
+        write_pfm(out / "depths" / f"{vid}.pfm", _decode_depth(code, v["depth_lo"], v["depth_hi"], steps))
         if f"mask_{vid}" in z:
             (out / "masks" / f"{vid}.png").write_bytes(bytes(z[f"mask_{vid}"]))
         (out / "cams" / f"{vid}_cam.txt").write_bytes(bytes(z[f"cam_{vid}"]))
     (out / "pair.txt").write_bytes(bytes(z["pair"]))
     return out
+
+
+def requantize_pack(packed: Path, dest: Path, depth_bits: int) -> int:
+    """Re-encode a packed scene's depth codes with ``depth_bits`` bits (images, cameras, masks
+    unchanged): 12 bits is a step of 1/4094 of the view's depth span, under 1/30 of the depth
+    interval training measures in, and makes the depth blobs 2.4x smaller than 16 bits."""
+    import cv2
+
+    z = np.load(packed)
+    meta = json.loads(bytes(z["meta"]).decode())
+    if meta.get("depth_format") != "png16":
+        raise SystemExit(f"{packed}: packed with an older format; pack it again")
+    old, new = int(meta.get("depth_steps", 65534)), _steps(depth_bits)
+    if new > old:
+        raise SystemExit(f"{packed}: has {old} depth steps; requantizing cannot add precision")
+    blobs = {k: z[k] for k in z.files if k != "meta"}
+    for v in meta["views"]:
+        key = f"depth_{v['id']}"
+        code = cv2.imdecode(z[key], cv2.IMREAD_UNCHANGED).astype(np.int64)
+        valid = code > 0
+        q = np.zeros(code.shape, np.uint16)
+        q[valid] = 1 + np.round((code[valid] - 1) * (new / old)).astype(np.uint16)
+        ok, png = cv2.imencode(".png", q, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if not ok:
+            raise SystemExit(f"{packed}: could not encode {key} as PNG")
+        blobs[key] = png.reshape(-1)
+    meta["depth_steps"] = new
+    return _write_pack(blobs, meta, dest)
 
 
 def main(argv=None) -> int:
@@ -120,6 +160,13 @@ def main(argv=None) -> int:
     p.add_argument("--views", type=int, default=12)
     p.add_argument("--first-seed", type=int, default=100_000)
     p.add_argument("--from-scenes", help="pack the scenes already rendered in this folder instead")
+    p.add_argument("--depth-bits", type=int, default=16, help="bits per depth code (default 16; 12 halves the pack)")
+    r = sub.add_parser("requantize", help="copy packs with fewer depth bits")
+    r.add_argument("packed", nargs="+", help="folders of packed scenes")
+    r.add_argument("out")
+    r.add_argument("--depth-bits", type=int, default=12)
+    r.add_argument("--max-scenes", type=int, default=0,
+                   help="stop after this many scenes, taken in turn from each family (0: all)")
     u = sub.add_parser("unpack")
     u.add_argument("packed")
     u.add_argument("scenes")
@@ -129,6 +176,25 @@ def main(argv=None) -> int:
         for f in files:
             unpack_scene(f, Path(a.scenes))
         print(f"unpacked {len(files)} scenes into {a.scenes}")
+        return 0
+    if a.cmd == "requantize":
+        _steps(a.depth_bits)
+        files = [f for d in a.packed for f in sorted(Path(d).glob("*.npz"))]
+        if not files:
+            raise SystemExit(f"{' '.join(a.packed)}: no packed scenes (*.npz)")
+        by_family: dict[str, list[Path]] = {}
+        for f in files:
+            by_family.setdefault(f.stem.rsplit("_", 1)[0], []).append(f)
+        order = [f for group in zip(*by_family.values()) for f in group]
+        order += [f for f in files if f not in order]
+        if a.max_scenes > 0:
+            order = order[: a.max_scenes]
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for f in order:
+            requantize_pack(f, out / f.name, a.depth_bits)
+        print(f"requantized {len(order)} scenes into {out}: "
+              f"{sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
         return 0
 
     import shutil
@@ -147,7 +213,7 @@ def main(argv=None) -> int:
         for scene in scenes:
             dest = out / f"{scene.name}.npz"
             if not dest.is_file():
-                pack_scene(scene, dest)
+                pack_scene(scene, dest, a.depth_bits)
         print(f"packed {len(scenes)} scenes into {out}: "
               f"{sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
         return 0
@@ -163,7 +229,7 @@ def main(argv=None) -> int:
             with tempfile.TemporaryDirectory() as td:
                 scene = Path(td) / f"{fam}_{seed}"
                 generate_scene(preset(fam, seed=seed, width=w, height=h, num_views=a.views), scene, progress=False)
-                pack_scene(scene, dest)
+                pack_scene(scene, dest, a.depth_bits)
                 shutil.rmtree(scene / "gt", ignore_errors=True)
             print(f"{dest.name}: {dest.stat().st_size / 2**20:.2f} MiB", flush=True)
     print(f"packed into {out}: {sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
