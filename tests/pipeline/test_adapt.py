@@ -89,7 +89,8 @@ class TestAdaptation:
         mean depth error 0.138 -> 0.108 scene units. With the cpu3 weights on the world-v3
         scene: photometric 0.563 -> 0.538, depth error 0.0754 -> 0.0829 (up 10 %): the
         photometric loss still falls but no longer takes the depth error down with it
-        (issue 11 notes it). Held here: the photometric fall, no collapse of the depth
+        (issue 11 notes it). With the gpu1 weights: photometric 0.590 -> 0.541, depth error
+        0.0925 -> 0.0841 (down 9 %, just short of the 10 % target). Held here: the photometric fall, no collapse of the depth
         (error up by at most 25 %), and the 10 % depth gain as an expected failure."""
         from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
         from aramvs.weights import bundled_checkpoint
