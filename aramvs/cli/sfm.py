@@ -36,9 +36,15 @@ def add_sfm_arguments(g) -> None:
     g.add_argument("--focal-factor", type=float, default=d.focal_factor,
                    help=f"focal-length prior for images without EXIF, times the longer side (default {d.focal_factor})")
     g.add_argument("--max-image-size", type=int, default=d.max_image_size,
-                   help=f"longer side for feature extraction (default {d.max_image_size})")
+                   help=f"longer side the photos are downscaled to for feature extraction (default {d.max_image_size})")
     g.add_argument("--max-features", type=int, default=d.max_features,
-                   help=f"SIFT features per image (default {d.max_features})")
+                   help=f"at most this many SIFT features per image, the largest-scale ones (COLMAP's own limit "
+                        f"returns up to ~2.7x as many; they are cut to it) (default {d.max_features})")
+    g.add_argument("--guided-max-features", type=int, default=d.guided_max_features,
+                   help=f"guided matching (a second matching under the verified epipolar geometry: more matches "
+                        f"on wide baselines, ~5x the time of a pair) only for pairs whose images both have at most "
+                        f"this many features; -1: every pair (default {d.guided_max_features})")
+    g.add_argument("--no-guided-matching", action="store_true", help="no guided matching for any pair")
     g.add_argument("--peak-threshold", type=float, default=d.peak_threshold,
                    help=f"SIFT peak threshold; lower finds more features on weak texture (default {d.peak_threshold:.4g})")
     g.add_argument("--min-inliers", type=int, default=d.min_inliers,
@@ -66,6 +72,7 @@ def sfm_config_from_args(args):
                      max_image_size=args.max_image_size, max_features=args.max_features,
                      peak_threshold=args.peak_threshold, matcher=args.matcher, exhaustive_max=args.exhaustive_max,
                      sequential_overlap=args.overlap, min_inliers=args.min_inliers,
+                     guided_matching=not args.no_guided_matching, guided_max_features=args.guided_max_features,
                      refine_distortion=not args.fixed_distortion, retry_below=args.retry_below,
                      num_threads=args.sfm_threads, seed=args.seed,
                      undistort_max_size=args.undistort_max_size)
@@ -90,7 +97,12 @@ def print_sfm_summary(res, *, timings: bool = True) -> None:
     n, r = len(res.images), len(res.registered)
     print(f"registered {r} of {n} images ({100 * res.registered_fraction:.0f} %), {res.points} sparse points, "
           f"mean reprojection error {res.reprojection_error:.2f} px, matcher {res.matcher} ({res.pairs} pairs, "
-          f"{res.verified_pairs} verified)")
+          f"{res.verified_pairs} verified, {res.guided_pairs} with guided matching)")
+    f = res.features
+    if f:
+        capped = (f", {f['capped']} images cut to --max-features {res.config.get('max_features')} "
+                  f"(COLMAP found up to {f['found_max']})" if f["capped"] else "")
+        print(f"SIFT features per image: {f['min']}-{f['max']} (median {f['median']}){capped}")
     for cam in res.cameras:
         print(f"camera {cam['id']}: {cam['model']} {cam['width']}x{cam['height']} "
               f"params {', '.join(f'{x:.4g}' for x in cam['params'])}")

@@ -25,16 +25,28 @@ class SfMConfig:
         focal_factor: images without an EXIF focal length start from
             ``focal_factor * max(width, height)`` (COLMAP's prior, 1.2: a ~45 degree field
             of view); bundle adjustment refines it.
-        max_image_size: images are downscaled to this longer side for feature extraction.
-        max_features: SIFT features per image.
+        max_image_size: images are downscaled to this longer side for feature extraction
+            (1600: the cameras are far more precise than the depth maps need at the model's
+            ~640 px, and SIFT on 12 MP photos at COLMAP's 3200 takes ~4x as long).
+        max_features: at most this many SIFT features per image: where COLMAP returns more
+            (its own limit keeps whole scale levels, and up to 2 orientations per
+            keypoint: 10 600-21 800 for 8192 on 1600x1200 DTU photos), the largest-scale
+            ones are kept, as COLMAP does (:func:`~aramvs.sfm.phases.cap_features`).
         peak_threshold: SIFT detection threshold (lower = more features on weak texture).
         matcher: ``"exhaustive"`` (every pair), ``"sequential"`` (each image with its
             ``sequential_overlap`` successors in name order, plus quadratic steps: video
             frames), ``"auto"``: exhaustive up to ``exhaustive_max`` images, else sequential.
         exhaustive_max: see ``matcher``.
         sequential_overlap: see ``matcher``.
-        guided_matching: re-match each verified pair under its epipolar geometry (more
-            matches on wide baselines, e.g. sparse rings of views).
+        guided_matching: re-match verified pairs under their epipolar geometry (more
+            matches on wide baselines, e.g. sparse rings of views: the dino ring registers
+            9 of 16 views without it); only for the pairs of ``guided_max_features``.
+        guided_max_features: guided matching only for pairs whose two images both have
+            at most this many features (-1: every pair). Its cost grows with the product
+            of the two counts (one core: ~0.8 s a pair at 4096 x 4096, ~3.4 s at 8192 x
+            8192, against ~0.2 and ~0.6 s without), so the default keeps it where it pays,
+            on sparse or weakly textured images, and a pair of guided images costs at most
+            about what a pair at ``max_features`` costs without it.
         min_inliers: least 2D-3D inliers to register an image (COLMAP's default is 30;
             15 lets images of sparse, weakly textured sets join).
         refine_distortion: bundle adjustment and pose estimation refine the camera model's
@@ -60,13 +72,14 @@ class SfMConfig:
     camera_model: str = "SIMPLE_RADIAL"
     camera_mode: str = "auto"
     focal_factor: float = 1.2
-    max_image_size: int = 3200
+    max_image_size: int = 1600
     max_features: int = 8192
     peak_threshold: float = 0.02 / 3
     matcher: str = "auto"
     exhaustive_max: int = 100
     sequential_overlap: int = 10
     guided_matching: bool = True
+    guided_max_features: int = 4096
     min_inliers: int = 15
     refine_distortion: bool = True
     retry_below: float = 0.8
@@ -98,6 +111,8 @@ class SfMConfig:
                      "retry_min_inliers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.guided_max_features != -1 and self.guided_max_features < 0:
+            raise ConfigError(f"guided_max_features must be -1 (every pair) or >= 0, got {self.guided_max_features}")
         if self.min_images < 2:
             raise ConfigError(f"min_images must be >= 2 (multi-view stereo needs two views), got {self.min_images}")
         if not self.peak_threshold > 0:
@@ -115,6 +130,12 @@ class SfMConfig:
         if self.matcher != "auto":
             return self.matcher
         return "exhaustive" if num_images <= self.exhaustive_max else "sequential"
+
+    def guided_for(self, features_a: int, features_b: int) -> bool:
+        """Whether a pair of images with these feature counts gets guided matching."""
+        if not self.guided_matching:
+            return False
+        return self.guided_max_features == -1 or max(features_a, features_b) <= self.guided_max_features
 
     def wants_retry(self, registered: int, usable: int) -> bool:
         """Whether a first pass that registered ``registered`` of ``usable`` images gets a

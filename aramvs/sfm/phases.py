@@ -1,14 +1,18 @@
 """The COLMAP phases of :func:`aramvs.sfm.run.run_sfm`, one function each, on pycolmap:
 pair lists (exhaustive in blocks, sequential with quadratic steps), EXIF focal lengths,
-feature extraction, matching with geometric verification, the verified-pair census,
+feature extraction (with a true cap on the features per image), matching with geometric
+verification (guided where the feature counts are small), the verified-pair census,
 incremental mapping and undistortion. Each takes the imported ``pycolmap`` module and
 explicit settings, and shows its own progress bar.
 """
 from __future__ import annotations
 
+import contextlib
+import sqlite3
 from pathlib import Path
 from typing import Iterator, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from aramvs.fsutil import write_text_atomic
@@ -56,8 +60,55 @@ def exif_focals(pycolmap, images: InputImages, reader) -> dict[str, float | None
     return out
 
 
+def keypoint_scales(keypoints: np.ndarray) -> np.ndarray:
+    """Scale of each COLMAP keypoint (rows ``x, y, a11, a12, a21, a22``): the mean length of
+    the affine shape's two columns, as ``FeatureKeypoint::ComputeScale``."""
+    kp = np.asarray(keypoints, np.float64)
+    return 0.5 * (np.hypot(kp[:, 2], kp[:, 4]) + np.hypot(kp[:, 3], kp[:, 5]))
+
+
+def largest_scale_subset(keypoints: np.ndarray, n: int) -> np.ndarray:
+    """Indices (ascending) of the ``n`` largest-scale keypoints (all of them when there are
+    no more than ``n``); ties keep the earlier rows."""
+    if len(keypoints) <= n:
+        return np.arange(len(keypoints))
+    order = np.argsort(-keypoint_scales(keypoints), kind="stable")
+    return np.sort(order[:n])
+
+
+def cap_features(pycolmap, db: Path, names: Sequence[str], max_features: int) -> dict[str, tuple[int, int]]:
+    """Cut the features of the images ``names`` in the database to at most ``max_features``,
+    keeping the largest scales (COLMAP's rule; its own ``max_num_features`` keeps whole scale
+    levels and every orientation, up to ~2.7x the limit). Returns ``name: (found, kept)``."""
+    counts: dict[str, tuple[int, int]] = {}
+    cut: dict[int, tuple[np.ndarray, object, np.ndarray]] = {}
+    with pycolmap.Database.open(db) as d:
+        for name in names:
+            iid = d.read_image_with_name(name).image_id
+            n = d.num_keypoints_for_image(iid)
+            counts[name] = (n, min(n, max_features))
+            if n <= max_features:
+                continue
+            kp, desc = d.read_keypoints(iid), d.read_descriptors(iid)
+            keep = largest_scale_subset(kp, max_features)
+            cut[iid] = (np.ascontiguousarray(kp[keep]), desc.type, np.ascontiguousarray(desc.data[keep]))
+    if not cut:
+        return counts
+    # pycolmap writes keypoints and descriptors of an image once only: the old rows go first
+    with contextlib.closing(sqlite3.connect(db)) as con, con:
+        for table in ("keypoints", "descriptors"):
+            con.executemany(f"DELETE FROM {table} WHERE image_id = ?", [(int(i),) for i in cut])
+    with pycolmap.Database.open(db) as d:
+        for iid, (kp, kind, desc) in cut.items():
+            d.write_keypoints(iid, kp)
+            d.write_descriptors(iid, pycolmap.FeatureDescriptors(kind, desc))
+    return counts
+
+
 def extract_features(pycolmap, db: Path, images: InputImages, groups: list[list[str]], config: SfMConfig,
-             per_image: bool, progress: bool) -> None:
+             per_image: bool, progress: bool) -> dict[str, tuple[int, int]]:
+    """SIFT features of every image into ``db``, at most ``config.max_features`` each.
+    Returns ``name: (features COLMAP found, features kept)``."""
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = config.camera_model
     reader.default_focal_length_factor = config.focal_factor
@@ -67,6 +118,7 @@ def extract_features(pycolmap, db: Path, images: InputImages, groups: list[list[
     ext.sift.max_num_features = config.max_features
     ext.sift.peak_threshold = config.peak_threshold
     step = 4 if config.num_threads == -1 else max(2 * config.num_threads, 1)
+    counts: dict[str, tuple[int, int]] = {}
     with tqdm(total=len(images.images), desc="sfm features", unit="image", dynamic_ncols=True,
               disable=not progress) as bar:
         for group in groups:
@@ -79,32 +131,52 @@ def extract_features(pycolmap, db: Path, images: InputImages, groups: list[list[
                 if not per_image and cam_id == -1:
                     with pycolmap.Database.open(db) as d:
                         cam_id = d.read_image_with_name(chunk[0]).camera_id
+                counts.update(cap_features(pycolmap, db, chunk, config.max_features))
                 bar.update(len(chunk))
+    return counts
 
 
 def match_pairs(pycolmap, db: Path, work: Path, names: list[str], matcher: str, config: SfMConfig,
-           progress: bool) -> int:
+           progress: bool, features: dict[str, int] | None = None) -> tuple[int, int]:
+    """Match the pairs of ``matcher`` and verify them; guided matching for the pairs
+    :meth:`SfMConfig.guided_for` allows, given the ``features`` per image name (None: read
+    from the database). Returns (pairs matched, pairs of them with guided matching)."""
     if matcher == "exhaustive":
         blocks = exhaustive_pairs(names)
     else:
         blocks = list(chunks(sequential_pairs(names, config.sequential_overlap), 64))
     total = sum(len(b) for b in blocks)
-    mo = pycolmap.FeatureMatchingOptions()
-    mo.num_threads = config.num_threads
-    mo.guided_matching = config.guided_matching
-    mo.max_num_matches = max(mo.max_num_matches, config.max_features)
+    if features is None:
+        with pycolmap.Database.open(db) as d:
+            features = {im.name: d.num_keypoints_for_image(im.image_id) for im in d.read_all_images()}
+    options = {}
+    for guided in (False, True):
+        mo = pycolmap.FeatureMatchingOptions()
+        mo.num_threads = config.num_threads
+        mo.guided_matching = guided
+        mo.max_num_matches = max(mo.max_num_matches, config.max_features)
+        options[guided] = mo
     vo = pycolmap.TwoViewGeometryOptions()
     vo.ransac.random_seed = config.seed
     pairing = pycolmap.ImportedPairingOptions()
     pairing.match_list_path = str(work / "pairs.txt")
+    n_guided = 0
     with tqdm(total=total, desc=f"sfm matching ({matcher})", unit="pair", dynamic_ncols=True,
               disable=not progress) as bar:
         for block in blocks:
-            write_text_atomic(work / "pairs.txt", "".join(f"{a} {b}\n" for a, b in block))
-            pycolmap.match_image_pairs(db, matching_options=mo, pairing_options=pairing, verification_options=vo)
-            bar.update(len(block))
+            split = {False: [], True: []}
+            for a, b in block:
+                split[config.guided_for(features.get(a, 0), features.get(b, 0))].append((a, b))
+            n_guided += len(split[True])
+            for guided, pairs in split.items():
+                if not pairs:
+                    continue
+                write_text_atomic(work / "pairs.txt", "".join(f"{a} {b}\n" for a, b in pairs))
+                pycolmap.match_image_pairs(db, matching_options=options[guided], pairing_options=pairing,
+                                           verification_options=vo)
+                bar.update(len(pairs))
     (work / "pairs.txt").unlink(missing_ok=True)
-    return total
+    return total, n_guided
 
 
 def verified_pairs(pycolmap, db: Path) -> tuple[dict[str, int], dict[str, tuple[int, str]], int]:
@@ -165,5 +237,6 @@ def undistort(pycolmap, model_dir: Path, images_dir: Path, out: Path, names: lis
             bar.update(len(chunk))
 
 
-__all__ = ["exhaustive_pairs", "sequential_pairs", "exif_focals", "extract_features", "match_pairs", "verified_pairs",
+__all__ = ["exhaustive_pairs", "sequential_pairs", "exif_focals", "extract_features", "cap_features",
+           "keypoint_scales", "largest_scale_subset", "match_pairs", "verified_pairs",
            "map_images", "undistort", "chunks"]

@@ -2,11 +2,13 @@
 
 Phases, each with a progress bar and a timing in the result:
 
-1. features: SIFT per image (CPU), intrinsics grouped by :func:`~aramvs.sfm.inputs.camera_groups`;
-   images without an EXIF focal length start from ``focal_factor * max(W, H)``.
+1. features: SIFT per image (CPU), at most ``max_features`` each (the largest scales),
+   intrinsics grouped by :func:`~aramvs.sfm.inputs.camera_groups`; images without an EXIF
+   focal length start from ``focal_factor * max(W, H)``.
 2. matching: exhaustive (every pair) or sequential (each image with its successors in
    name order), then two-view geometric verification and, with ``guided_matching``, a
-   second matching pass under the verified epipolar geometry.
+   second matching pass under the verified epipolar geometry for the pairs whose images
+   have at most ``guided_max_features`` features each.
 3. mapping: COLMAP's incremental mapper (bundle adjustment refines focal length and
    distortion). When it ends with several disconnected models the largest is used; the
    images outside it are listed (with their best verified match) and left out.
@@ -43,7 +45,7 @@ _MARKER = ".aramvs-sfm"
 _WORK_FILES = ("database.db", "database.db-wal", "database.db-shm", "summary.json", "pairs.txt")
 _RETRY_DIR = "retry"
 _WORK_DIRS = ("sparse", "dense", _RETRY_DIR)
-_SUMMARY_VERSION = 2
+_SUMMARY_VERSION = 3
 
 
 def import_pycolmap():
@@ -72,7 +74,10 @@ class SfMResult:
             bundle adjustment (before undistortion).
         no_exif: images whose focal length started from the image size.
         matcher: the matcher used; pairs: image pairs matched; verified_pairs: pairs with a
-            verified two-view geometry.
+            verified two-view geometry; guided_pairs: pairs matched with guided matching.
+        features: SIFT features per image of the pass used: ``min``, ``median``, ``max`` of
+            the kept ones, ``found_max`` (the most COLMAP returned for one image) and
+            ``capped`` (images cut to ``max_features``).
         seconds: time of each phase.
         notes: what a user should know (left-out images, several models, priors, resizes).
         config: the settings of the pass whose model is used.
@@ -99,6 +104,8 @@ class SfMResult:
     seconds: dict[str, float]
     notes: list[str] = field(default_factory=list)
     config: dict = field(default_factory=dict)
+    guided_pairs: int = 0
+    features: dict = field(default_factory=dict)
     retried: bool = False
     reused: bool = False
 
@@ -171,6 +178,8 @@ class _Pass:
     config: SfMConfig
     matcher: str
     pairs: int
+    guided: int
+    features: dict[str, tuple[int, int]]
     verified: int
     partners: dict[str, int]
     best_match: dict[str, tuple[int, str]]
@@ -220,18 +229,28 @@ def _run_pass(pycolmap, images: InputImages, folder: Path, config: SfMConfig, gr
     db = folder / "database.db"
     seconds = {}
     t0 = time.perf_counter()
-    extract_features(pycolmap, db, images, groups, config, config.camera_mode == "per-image", progress)
+    features = extract_features(pycolmap, db, images, groups, config, config.camera_mode == "per-image", progress)
     seconds["features"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     matcher = config.matcher_for(len(images.images))
-    n_pairs = match_pairs(pycolmap, db, folder, images.names, matcher, config, progress)
+    n_pairs, n_guided = match_pairs(pycolmap, db, folder, images.names, matcher, config, progress,
+                                    {name: kept for name, (_, kept) in features.items()})
     partners, best_match, n_verified = verified_pairs(pycolmap, db)
     seconds["matching"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     models = map_images(pycolmap, db, images.folder, folder / "sparse", len(images.images), config, progress) \
         if n_verified else {}
     seconds["mapping"] = time.perf_counter() - t0
-    return _Pass(folder, config, matcher, n_pairs, n_verified, partners, best_match, dict(models), seconds)
+    return _Pass(folder, config, matcher, n_pairs, n_guided, features, n_verified, partners, best_match, dict(models),
+                 seconds)
+
+
+def _feature_stats(features: dict[str, tuple[int, int]]) -> dict:
+    if not features:
+        return {}
+    kept = sorted(k for _, k in features.values())
+    return {"min": kept[0], "median": kept[len(kept) // 2], "max": kept[-1],
+            "found_max": max(f for f, _ in features.values()), "capped": sum(f > k for f, k in features.values())}
 
 
 def default_work_dir(scene_dir: str | Path) -> Path:
@@ -387,7 +406,7 @@ def run_sfm(images_dir: str | Path, scene_dir: str | Path, config: SfMConfig = S
                        reprojection_error=float(rec.compute_mean_reprojection_error()), cameras=cameras,
                        no_exif=no_exif, matcher=matcher, pairs=n_pairs, verified_pairs=n_verified,
                        seconds=seconds, notes=notes, config=run.config.to_dict(),
-                       retried=retried)
+                       retried=retried, guided_pairs=run.guided, features=_feature_stats(run.features))
     write_text_atomic(work / "summary.json", json.dumps({"fingerprint": fp, "result": result.to_dict()}, indent=1))
     return result
 

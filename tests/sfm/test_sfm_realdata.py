@@ -65,6 +65,7 @@ def test_dino_ring_registers_through_the_second_pass(shared_data, tmp_path):
     res = run_sfm(tmp_path / "photos", tmp_path / "scene", progress=False, notify=notes.append)
     assert res.retried and not res.config["refine_distortion"] and "distortion fixed at zero" in "\n".join(notes)
     assert len(res.registered) == 16 and not res.unregistered
+    assert res.guided_pairs == res.pairs == 120  # ~1800 features a view: guided matching, which the ring needs
     assert [c["params"][-1] for c in res.cameras] == [0.0]  # SIMPLE_RADIAL's k stayed at zero
     err = eval_cameras(tmp_path / "scene", ref)
     assert err["matched"] == 16

@@ -57,6 +57,9 @@ def test_registered_and_left_out(sfm_run):
     skipped = dict(res.skipped)
     assert set(skipped) == {"notes.txt", "broken.jpg"} and "truncated" in skipped["broken.jpg"]
     assert res.matcher == "exhaustive" and res.pairs == 11 * 10 // 2
+    # small images, few features: every pair within the guided-matching budget
+    assert res.guided_pairs == res.pairs and 0 < res.features["max"] <= SfMConfig().guided_max_features
+    assert res.features["capped"] == 0 and res.features["min"] <= res.features["median"] <= res.features["max"]
     assert len(res.no_exif) == 11
     assert res.registered_fraction == pytest.approx(7 / 11)
     # 7 of 11 (< 80 %, by design here): a second pass ran, found no more and the first is kept
@@ -116,6 +119,7 @@ def test_cli_sfm_and_eval_cameras(sfm_run, capsys):
     text = capsys.readouterr().out
     assert "registered 7 of 11 images (64 %)" in text and "earlier run" in text
     assert "not registered: noise.png" in text and "| sfm mapping |" in text
+    assert "55 pairs, " in text and "55 with guided matching" in text and "SIFT features per image: " in text
     assert main(["eval", "cameras", str(out / "scene"), "--ref", str(sfm_run["root"] / "ref")]) == 0
     text = capsys.readouterr().out
     assert "| median_rotation_deg |" in text and "a_006.png: rotation" in text
