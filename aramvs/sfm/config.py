@@ -27,7 +27,7 @@ class SfMConfig:
             of view); bundle adjustment refines it.
         max_image_size: images are downscaled to this longer side for feature extraction
             (1600: the cameras are far more precise than the depth maps need at the model's
-            ~640 px, and SIFT on 12 MP photos at COLMAP's 3200 takes ~4x as long).
+            ~640 px; a 12 MP photo at COLMAP's default of 3200 has 4x the pixels).
         max_features: at most this many SIFT features per image: where COLMAP returns more
             (its own limit keeps whole scale levels, and up to 2 orientations per
             keypoint: 10 600-21 800 for 8192 on 1600x1200 DTU photos), the largest-scale

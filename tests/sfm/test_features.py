@@ -48,7 +48,8 @@ class TestGuidedRule:
         cfg = SfMConfig()  # 4096
         assert cfg.guided_for(4096, 1500) and not cfg.guided_for(4097, 100) and not cfg.guided_for(100, 8192)
         assert SfMConfig(guided_max_features=-1).guided_for(8192, 8192)
-        assert not SfMConfig(guided_max_features=0).guided_for(1, 1) and SfMConfig(guided_max_features=0).guided_for(0, 0)
+        none = SfMConfig(guided_max_features=0)
+        assert not none.guided_for(1, 1) and none.guided_for(0, 0)
         assert not SfMConfig(guided_matching=False, guided_max_features=-1).guided_for(10, 10)
 
     def test_retry_pass_keeps_the_budget(self):
