@@ -53,6 +53,23 @@ def _decode_depth(code: np.ndarray, lo: float, hi: float, steps: int = 65534) ->
     return d
 
 
+def _depth_png(code: np.ndarray, where: str) -> np.ndarray:
+    import cv2
+
+    ok, png = cv2.imencode(".png", code, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise SystemExit(f"{where}: could not encode as PNG")
+    return png.reshape(-1)
+
+
+def _load_pack(packed: Path):
+    z = np.load(packed)
+    meta = json.loads(bytes(z["meta"]).decode())
+    if meta.get("depth_format") != "png16":
+        raise SystemExit(f"{packed}: packed with an older format; pack it again")
+    return z, meta
+
+
 def pack_scene(scene: Path, dest: Path, depth_bits: int = 16) -> int:
     import cv2
 
@@ -73,10 +90,7 @@ def pack_scene(scene: Path, dest: Path, depth_bits: int = 16) -> int:
             blobs[f"img_{vid}"] = jpg.reshape(-1)
         depth = read_pfm(scene / "depths" / f"{vid}.pfm")
         code, lo, hi = _encode_depth(np.asarray(depth, np.float32), steps)
-        ok, png = cv2.imencode(".png", code, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        if not ok:
-            raise SystemExit(f"{scene / 'depths' / vid}.pfm: could not encode as PNG")
-        blobs[f"depth_{vid}"] = png.reshape(-1)
+        blobs[f"depth_{vid}"] = _depth_png(code, f"{scene / 'depths' / vid}.pfm")
         mask = scene / "masks" / f"{vid}.png"
         if mask.is_file():
             blobs[f"mask_{vid}"] = np.frombuffer(mask.read_bytes(), np.uint8)
@@ -101,10 +115,7 @@ def unpack_scene(packed: Path, root: Path) -> Path:
 
     from aramvs.data.pfm import write_pfm
 
-    z = np.load(packed)
-    meta = json.loads(bytes(z["meta"]).decode())
-    if meta.get("depth_format") != "png16":
-        raise SystemExit(f"{packed}: packed with an older format; pack it again")
+    z, meta = _load_pack(packed)
     steps = int(meta.get("depth_steps", 65534))
     out = root / meta["name"]
     for sub in ("images", "depths", "cams", "masks"):
@@ -127,10 +138,7 @@ def requantize_pack(packed: Path, dest: Path, depth_bits: int) -> int:
     interval training measures in, and makes the depth blobs 2.4x smaller than 16 bits."""
     import cv2
 
-    z = np.load(packed)
-    meta = json.loads(bytes(z["meta"]).decode())
-    if meta.get("depth_format") != "png16":
-        raise SystemExit(f"{packed}: packed with an older format; pack it again")
+    z, meta = _load_pack(packed)
     old, new = int(meta.get("depth_steps", 65534)), _steps(depth_bits)
     if new > old:
         raise SystemExit(f"{packed}: has {old} depth steps; requantizing cannot add precision")
@@ -141,10 +149,7 @@ def requantize_pack(packed: Path, dest: Path, depth_bits: int) -> int:
         valid = code > 0
         q = np.zeros(code.shape, np.uint16)
         q[valid] = 1 + np.round((code[valid] - 1) * (new / old)).astype(np.uint16)
-        ok, png = cv2.imencode(".png", q, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        if not ok:
-            raise SystemExit(f"{packed}: could not encode {key} as PNG")
-        blobs[key] = png.reshape(-1)
+        blobs[key] = _depth_png(q, f"{packed}: {key}")
     meta["depth_steps"] = new
     return _write_pack(blobs, meta, dest)
 
