@@ -22,9 +22,10 @@ elif ls /tmp/scenes/*/pair.txt >/dev/null 2>&1; then
 else
   echo "no pack (${PACK:-runs/pack}) and no scenes in /tmp/scenes: carry the pack"; exit 2
 fi
-state=training/state/$run
-# a warm machine keeps the run of the call before in /tmp/runs (nothing to carry)
-[ -f "$state/last.pt" ] || state=/tmp/runs/$run
+# a warm machine keeps the run of the call before in /tmp/runs (newer than the committed
+# state, and nothing to carry): it wins; a fresh machine resumes from the committed state
+state=/tmp/runs/$run
+[ -f "$state/last.pt" ] || state=training/state/$run
 if [ -f "$state/last.pt" ]; then
   echo "resuming from $state/last.pt"
   cp "$state/last.pt" "$out/ckpt/last.pt"
