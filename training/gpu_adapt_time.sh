@@ -7,8 +7,9 @@
 #
 # Leaves $OUT/adapt.tgz: for each SIZE, adapt_SIZE/{adapted.pt, adapt.json, adapt_log.jsonl,
 # adapt_loss.png, stdout.log}; score the adapted models here with `aramvs scoreboard
-# --checkpoint ...`. The summary line's "seconds" is the adaptation alone (model and data
-# loading excluded); the whole command's time is printed beside it.
+# --checkpoint ...`. The summary line's "seconds" is the training call (its data loader,
+# model set-up and checkpoints included; process start, imports and the final write of
+# adapted.pt not); the whole command's time is printed beside it.
 set -uo pipefail
 scene=$1; steps=$2; shift 2
 export PYTHONPATH=$PWD PYTHONUNBUFFERED=1
@@ -24,7 +25,7 @@ for size in "$@"; do
     --backend torch --no-progress > "$work/stdout_$size.log" 2>&1
   rc=$?
   t1=$(date +%s.%N)
-  mv "$work/stdout_$size.log" "$d/stdout.log" 2>/dev/null || mkdir -p "$d"
+  mkdir -p "$d" && mv "$work/stdout_$size.log" "$d/stdout.log"
   rm -rf "$d/ckpt" "$d/tb"
   python3 - "$d" "$size" "$rc" "$t0" "$t1" <<'PY'
 import json, sys
