@@ -165,6 +165,8 @@ def main(argv=None) -> int:
     p.add_argument("--views", type=int, default=12)
     p.add_argument("--first-seed", type=int, default=100_000)
     p.add_argument("--from-scenes", help="pack the scenes already rendered in this folder instead")
+    p.add_argument("--scenes", default="",
+                   help="render and pack these scenes only, by name (FAMILY_SEED,...; replaces existing packs)")
     p.add_argument("--depth-bits", type=int, default=16, help="bits per depth code (default 16; 12 halves the pack)")
     r = sub.add_parser("requantize", help="copy packs with fewer depth bits")
     r.add_argument("packed", nargs="+", help="folders of packed scenes")
@@ -223,20 +225,30 @@ def main(argv=None) -> int:
               f"{sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
         return 0
     w, h = (int(x) for x in a.size.split("x"))
-    for fi, fam in enumerate(a.families.split(",")):
-        for k in range(a.per_family):
-            seed = a.first_seed + fi * 10_000 + k
-            if split_of(seed) != "train":
-                raise SystemExit(f"seed {seed} is not in the train split")
-            dest = out / f"{fam}_{seed}.npz"
+    if a.scenes:
+        jobs = []
+        for name in a.scenes.split(","):
+            fam, _, seed = name.strip().rpartition("_")
+            if not fam or not seed.isdigit():
+                raise SystemExit(f"--scenes: {name!r} is not FAMILY_SEED")
+            jobs.append((fam, int(seed), True))
+    else:
+        jobs = [(fam, a.first_seed + fi * 10_000 + k, False)
+                for fi, fam in enumerate(a.families.split(",")) for k in range(a.per_family)]
+    for fam, seed, replace in jobs:
+        if split_of(seed) != "train":
+            raise SystemExit(f"seed {seed} is not in the train split")
+        dest = out / f"{fam}_{seed}.npz"
+        if dest.is_file() and not replace:
+            continue
+        with tempfile.TemporaryDirectory() as td:
+            scene = Path(td) / f"{fam}_{seed}"
+            generate_scene(preset(fam, seed=seed, width=w, height=h, num_views=a.views), scene, progress=False)
             if dest.is_file():
-                continue
-            with tempfile.TemporaryDirectory() as td:
-                scene = Path(td) / f"{fam}_{seed}"
-                generate_scene(preset(fam, seed=seed, width=w, height=h, num_views=a.views), scene, progress=False)
-                pack_scene(scene, dest, a.depth_bits)
-                shutil.rmtree(scene / "gt", ignore_errors=True)
-            print(f"{dest.name}: {dest.stat().st_size / 2**20:.2f} MiB", flush=True)
+                dest.unlink()  # a hard link into other packs: break it rather than write through it
+            pack_scene(scene, dest, a.depth_bits)
+            shutil.rmtree(scene / "gt", ignore_errors=True)
+        print(f"{dest.name}: {dest.stat().st_size / 2**20:.2f} MiB", flush=True)
     print(f"packed into {out}: {sum(f.stat().st_size for f in out.glob('*.npz')) / 2**20:.1f} MiB")
     return 0
 

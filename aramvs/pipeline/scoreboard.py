@@ -110,13 +110,22 @@ def scene_configs(config: ScoreboardConfig) -> list[tuple[str, object]]:
 
 def cached_scene(synth_cfg, cache_dir: Path, device: str) -> Path:
     """The rendered scene of ``synth_cfg`` under ``cache_dir`` (rendered when missing)."""
-    from aramvs.synth import generate_scene
+    from aramvs.synth import SYNTH_VERSION, generate_scene
     from aramvs.synth.splits import scene_name
 
     d = cache_dir / f"{scene_name(synth_cfg)}_{synth_cfg.width}x{synth_cfg.height}_v{synth_cfg.num_views}"
-    if not (d / "gt" / "scene.json").is_file():  # generate_scene renames a complete folder into place
+    # generate_scene renames a complete folder into place; a scene an older synth version
+    # rendered (other cameras or geometry for the same seed) is rendered again
+    if _cached_version(d / "gt" / "scene.json") != SYNTH_VERSION:
         generate_scene(synth_cfg, d, device=device, progress=False, overwrite=d.exists())
     return d
+
+
+def _cached_version(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("version")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _method_settings(method: str, config: ScoreboardConfig, model_id: str | None) -> dict:
@@ -214,6 +223,7 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
     from aramvs.pipeline.evaluate import write_json
     from aramvs.pipeline.scoreboard_table import markdown_table, summary_rows
     from aramvs.fsutil import write_text_atomic
+    from aramvs.synth import SYNTH_VERSION
     from aramvs.synth.splits import scene_name
 
     if "network" in config.methods and model is None:
@@ -245,7 +255,7 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
             if sc is None:
                 fp.update(scene=str(Path(config.dtu_scene).resolve()), views=config.dtu_views)
             else:
-                fp.update(scene=asdict(sc), p_num_d_threshold=config.p_num_d_threshold)
+                fp.update(scene=asdict(sc), synth_version=SYNTH_VERSION, p_num_d_threshold=config.p_num_d_threshold)
             metrics = _load_done(run_dir / "result.json", fp)
             if metrics is None:
                 kw = dict(device=device, backend=backend, model_id=model_id if method == "network" else method)

@@ -101,6 +101,11 @@ class SynthConfig:
         photo_fraction: world families: share of materials with a photographic texture
             (scikit-image's bundled photos, :mod:`aramvs.synth.photos`).
         specular_fraction: world families: share of objects with a view-dependent highlight.
+        clearance_retries: world families: camera draws tried after the first while some view
+            is blocked (inside a closed surface, behind a one-sided wall, or pressed against a
+            surface: :mod:`aramvs.synth.clearance`); 0 keeps the first draw unprobed.
+        clearance_max_back, clearance_max_near: the shares of a view's probe rays that may hit
+            a back face / a surface nearer than the family's clearance distance.
         camera_effects: apply per-view camera effects to the written images (exposure,
             white balance, vignetting, blur, noise, JPEG; :mod:`aramvs.synth.effects`).
     """
@@ -170,6 +175,9 @@ class SynthConfig:
     specular_fraction: float = 0.35
     camera_effects: bool = False
     depth_percentiles: tuple[float, float] = (1.0, 99.0)
+    clearance_retries: int = 12
+    clearance_max_back: float = 0.05
+    clearance_max_near: float = 0.2
 
     def __post_init__(self):
         def bad(name, why):
@@ -221,7 +229,9 @@ class SynthConfig:
         f0, f1 = self.fov_range
         if not 0.0 < f0 <= f1 < 170.0:
             bad("fov_range", "must be (min, max) inside (0, 170)")
-        for name in ("photo_fraction", "specular_fraction"):
+        if not isinstance(self.clearance_retries, int) or self.clearance_retries < 0:
+            bad("clearance_retries", "must be an integer >= 0")
+        for name in ("photo_fraction", "specular_fraction", "clearance_max_back", "clearance_max_near"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 bad(name, "must be in [0, 1]")
         if self.depth_min <= 0:

@@ -39,7 +39,7 @@ from aramvs.synth.render import Renderer
 from aramvs.synth.scenes import SceneSpec, build_scene, streams
 from aramvs.synth.views import pair_scores, select_sources
 
-SYNTH_VERSION = 3  # bump when the same config would produce different files
+SYNTH_VERSION = 4  # bump when the same config would produce different files
 
 
 def _depth_range(cfg: SynthConfig, depth: np.ndarray) -> tuple[float, float, float]:

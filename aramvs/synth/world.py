@@ -186,7 +186,7 @@ def _wall(width: float, height: float, centre, facing) -> M.TriMesh:
 
 
 def objects_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
-    """Geometry and cameras of the ``objects`` / ``weak`` families; returns (cameras, scale)."""
+    """Geometry of the ``objects`` / ``weak`` families; returns (draw_cameras, scale) (see :func:`build_world`)."""
     g, c = rng["geometry"], rng["cameras"]
     extent = loguniform(g, *cfg.scale_range)
     rc = 0.5 * extent  # cluster radius
@@ -221,30 +221,33 @@ def objects_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
     _clutter(b, g, cfg, count=int(g.integers(lo, hi + 1)), radius=rc, size_range=(0.08 * rc, 0.4 * rc), ground=h,
              overlap=0.35, prefix="")
     # cameras: one to three rings looking at the cluster
-    fov = float(c.uniform(*cfg.fov_range))
-    k = c.uniform(0.9, 1.7)
-    dist = rc * k / math.tan(math.radians(fov) / 2)
-    # Neighbouring views are DTU-like: 6-16 deg apart along a ring, rings 8-15 deg apart in
-    # elevation, so that a reference's best sources see most of what it sees (wide rings
-    # with few views gave views that shared too little for matching to be learned).
-    rings = int(c.integers(1, 4))
-    elevs = float(c.uniform(15.0, 45.0)) + np.concatenate([[0.0], np.cumsum(c.uniform(8.0, 15.0, rings - 1))])
-    ring_step = float(c.uniform(6.0, 16.0))
-    start = c.uniform(0, 360.0)
-    target = np.array([0.0, 0.0, rc * c.uniform(0.05, 0.35)])
-    counts = [cfg.num_views // rings + (1 if r < cfg.num_views % rings else 0) for r in range(rings)]
-    cams = []
-    for r, (el, n) in enumerate(zip(elevs, counts)):
-        step = ring_step if ring_step * n < 360.0 else 360.0 / n
-        for j in range(n):
-            az = math.radians(start + j * step + (0.5 * step if r % 2 else 0.0))
-            e = math.radians(el + c.normal(0, 2.0))
-            d = dist * c.uniform(0.9, 1.1)
-            eye = target + d * np.array([math.cos(e) * math.cos(az), math.cos(e) * math.sin(az), math.sin(e)])
-            tgt = target + c.normal(0, 0.12 * rc, 3)
-            E = look_at(eye, tgt, roll=math.radians(float(c.normal(0, 3.0))))
-            cams.append((intrinsics(cfg.width, cfg.height, fov, principal_jitter=cfg.principal_jitter, rng=c), E))
-    return tuple(cams), extent
+    def draw():
+        fov = float(c.uniform(*cfg.fov_range))
+        k = c.uniform(0.9, 1.7)
+        dist = rc * k / math.tan(math.radians(fov) / 2)
+        # Neighbouring views are DTU-like: 6-16 deg apart along a ring, rings 8-15 deg apart in
+        # elevation, so that a reference's best sources see most of what it sees (wide rings
+        # with few views gave views that shared too little for matching to be learned).
+        rings = int(c.integers(1, 4))
+        elevs = float(c.uniform(15.0, 45.0)) + np.concatenate([[0.0], np.cumsum(c.uniform(8.0, 15.0, rings - 1))])
+        ring_step = float(c.uniform(6.0, 16.0))
+        start = c.uniform(0, 360.0)
+        target = np.array([0.0, 0.0, rc * c.uniform(0.05, 0.35)])
+        counts = [cfg.num_views // rings + (1 if r < cfg.num_views % rings else 0) for r in range(rings)]
+        cams = []
+        for r, (el, n) in enumerate(zip(elevs, counts)):
+            step = ring_step if ring_step * n < 360.0 else 360.0 / n
+            for j in range(n):
+                az = math.radians(start + j * step + (0.5 * step if r % 2 else 0.0))
+                e = math.radians(el + c.normal(0, 2.0))
+                d = dist * c.uniform(0.9, 1.1)
+                eye = target + d * np.array([math.cos(e) * math.cos(az), math.cos(e) * math.sin(az), math.sin(e)])
+                tgt = target + c.normal(0, 0.12 * rc, 3)
+                E = look_at(eye, tgt, roll=math.radians(float(c.normal(0, 3.0))))
+                cams.append((intrinsics(cfg.width, cfg.height, fov, principal_jitter=cfg.principal_jitter, rng=c), E))
+        return tuple(cams), 0.2 * dist * 0.9  # clearance: a fifth of the nearest ring distance
+
+    return draw, extent
 
 
 def _catmull_rom(points: np.ndarray, samples: int) -> np.ndarray:
@@ -298,7 +301,7 @@ def walk_cameras(cfg: SynthConfig, c: np.random.Generator, waypoints: np.ndarray
 
 
 def room_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
-    """Geometry and a hand-held trajectory of the ``room`` family; returns (cameras, scale)."""
+    """Geometry of the ``room`` family and its hand-held trajectories; returns (draw_cameras, scale)."""
     from aramvs.synth.scenes import furniture
 
     g, c = rng["geometry"], rng["cameras"]
@@ -346,20 +349,24 @@ def room_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
             b.add(M.transform(part, t=(spot[0], spot[1], 0.0)), f"{kind}_{i}_{pname}", pkind,
                   size=max(2 * S.footprint(part), 0.1 * f))
         placed.append((spot[0], spot[1], fp))
-    fov = float(c.uniform(max(cfg.fov_range[0], 40.0), max(cfg.fov_range[1], 75.0)))
-    k = int(c.integers(3, 6))
-    way = np.column_stack([c.uniform(-0.35, 0.35, k) * rx, c.uniform(-0.35, 0.35, k) * ry])
-    centre = None
-    if c.random() < 0.25 and placed:  # walk around a piece of furniture, looking at it
-        px, py, _ = placed[int(c.integers(len(placed)))]
-        centre = (px, py, 0.6 * f)
-    cams = walk_cameras(cfg, c, way, height=(1.1 * f, 1.8 * f), fov=fov, step_range=(0.04 * f, 0.15 * f),
-                        pitch_range=(-35.0, 8.0), look_at_point=centre)
-    return cams, max(rx, ry)
+
+    def draw():
+        fov = float(c.uniform(max(cfg.fov_range[0], 40.0), max(cfg.fov_range[1], 75.0)))
+        k = int(c.integers(3, 6))
+        way = np.column_stack([c.uniform(-0.35, 0.35, k) * rx, c.uniform(-0.35, 0.35, k) * ry])
+        centre = None
+        if c.random() < 0.25 and placed:  # walk around a piece of furniture, looking at it
+            px, py, _ = placed[int(c.integers(len(placed)))]
+            centre = (px, py, 0.6 * f)
+        cams = walk_cameras(cfg, c, way, height=(1.1 * f, 1.8 * f), fov=fov, step_range=(0.04 * f, 0.15 * f),
+                            pitch_range=(-35.0, 8.0), look_at_point=centre)
+        return cams, 0.3 * f  # clearance: about a quarter of the eye height
+
+    return draw, max(rx, ry)
 
 
 def outdoor_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
-    """Geometry and cameras of the ``outdoor`` family; returns (cameras, scale)."""
+    """Geometry of the ``outdoor`` family and its walks / drone orbits; returns (draw_cameras, scale)."""
     g, c = rng["geometry"], rng["cameras"]
     f = loguniform(g, 0.3, 1.0)  # 15 .. 50 m across
     size = 140.0 * f
@@ -401,26 +408,57 @@ def outdoor_scene(cfg: SynthConfig, rng: dict, b: Builder) -> tuple:
         wh = g.uniform(15, 50) * f
         b.add(_wall(g.uniform(60, 160) * f, wh, (dist * math.cos(az), dist * math.sin(az), wh / 2 - 2 * f),
                     (-math.cos(az), -math.sin(az))), f"far_{k}", "plane", size=wh, role="far")
-    fov = float(c.uniform(max(cfg.fov_range[0], 35.0), max(cfg.fov_range[1], 75.0)))
-    if c.random() < 0.55:  # a walk along the street / through the plaza at eye height
-        k = int(c.integers(2, 5))
-        xs = np.sort(c.uniform(-30, 30, k)) * f
-        ys = c.uniform(-0.6, 0.6, k) * (half_w if street else 10.0 * f)
-        cams = walk_cameras(cfg, c, np.column_stack([xs, ys]), height=(1.4 * f + 0.2, 2.0 * f + 0.3), fov=fov,
-                            step_range=(0.3 * f, 1.2 * f), pitch_range=(-15.0, 10.0))
-    else:  # a drone orbiting a point
-        centre = np.array([c.uniform(-10, 10) * f, c.uniform(-10, 10) * f, 0.0])
-        rad, alt = c.uniform(15, 40) * f, c.uniform(8, 30) * f
-        span = math.radians(c.uniform(4.0, 10.0) * max(cfg.num_views - 1, 1))  # 4-10 deg a view
-        a0 = c.uniform(0, 2 * np.pi)
-        cams = []
-        for j in range(cfg.num_views):
-            a = a0 + span * j / max(cfg.num_views - 1, 1)
-            eye = centre + np.array([rad * math.cos(a), rad * math.sin(a), alt * c.uniform(0.95, 1.05)])
-            E = look_at(eye, centre + c.normal(0, 2.0 * f, 3), roll=math.radians(float(c.normal(0, 2.0))))
-            cams.append((intrinsics(cfg.width, cfg.height, fov, principal_jitter=cfg.principal_jitter, rng=c), E))
-        cams = tuple(cams)
-    return cams, size / 3
+    def draw():
+        fov = float(c.uniform(max(cfg.fov_range[0], 35.0), max(cfg.fov_range[1], 75.0)))
+        if c.random() < 0.55:  # a walk along the street / through the plaza at eye height
+            k = int(c.integers(2, 5))
+            xs = np.sort(c.uniform(-30, 30, k)) * f
+            ys = c.uniform(-0.6, 0.6, k) * (half_w if street else 10.0 * f)
+            cams = walk_cameras(cfg, c, np.column_stack([xs, ys]), height=(1.4 * f + 0.2, 2.0 * f + 0.3), fov=fov,
+                                step_range=(0.3 * f, 1.2 * f), pitch_range=(-15.0, 10.0))
+            return cams, 0.3 * (1.4 * f + 0.2)  # clearance: about a quarter of the eye height
+        else:  # a drone orbiting a point
+            centre = np.array([c.uniform(-10, 10) * f, c.uniform(-10, 10) * f, 0.0])
+            rad, alt = c.uniform(15, 40) * f, c.uniform(8, 30) * f
+            span = math.radians(c.uniform(4.0, 10.0) * max(cfg.num_views - 1, 1))  # 4-10 deg a view
+            a0 = c.uniform(0, 2 * np.pi)
+            cams = []
+            for j in range(cfg.num_views):
+                a = a0 + span * j / max(cfg.num_views - 1, 1)
+                eye = centre + np.array([rad * math.cos(a), rad * math.sin(a), alt * c.uniform(0.95, 1.05)])
+                E = look_at(eye, centre + c.normal(0, 2.0 * f, 3), roll=math.radians(float(c.normal(0, 2.0))))
+                cams.append((intrinsics(cfg.width, cfg.height, fov, principal_jitter=cfg.principal_jitter, rng=c), E))
+            return tuple(cams), 0.1 * math.hypot(rad, alt)
+
+    return draw, size / 3
+
+
+def clear_cameras(cfg: SynthConfig, mesh: M.TriMesh, draw) -> tuple:
+    """Cameras from ``draw`` (a family's camera draw: () -> (cameras, clearance distance)) that
+    no geometry blocks.
+
+    The first draw is kept when no view is blocked (:func:`aramvs.synth.clearance.blocked_views`:
+    inside a closed surface, behind a one-sided wall, or pressed against a surface); otherwise
+    the cameras are drawn again, up to ``cfg.clearance_retries`` times, from the same seeded
+    stream, and the first unblocked draw (else the least blocked one) is kept.
+    ``clearance_retries = 0`` keeps the first draw unprobed.
+    """
+    from aramvs.synth.clearance import ClearanceConfig, blocked_views, probe_views
+
+    cams, near = draw()
+    if cfg.clearance_retries <= 0:
+        return cams
+    rule = ClearanceConfig(max_back=cfg.clearance_max_back, max_near=cfg.clearance_max_near,
+                           retries=cfg.clearance_retries)
+    best = None
+    for attempt in range(rule.retries + 1):
+        n = int(blocked_views(probe_views(mesh, cams, grid=rule.grid), near, rule).sum())
+        if best is None or n < best[0]:
+            best = (n, cams)
+        if n == 0 or attempt == rule.retries:
+            break
+        cams, near = draw()
+    return best[1]
 
 
 def build_world(cfg: SynthConfig, rng: dict, photos) -> tuple:
@@ -428,14 +466,15 @@ def build_world(cfg: SynthConfig, rng: dict, photos) -> tuple:
     b = Builder()
     shadow = None
     if cfg.family in ("objects", "weak"):
-        cams, scale = objects_scene(cfg, rng, b)
+        draw, scale = objects_scene(cfg, rng, b)
     elif cfg.family == "room":
-        cams, scale = room_scene(cfg, rng, b)
+        draw, scale = room_scene(cfg, rng, b)
         shadow = 0.15 * scale  # the ceiling would shade everything: contact shadows only
     elif cfg.family == "outdoor":
-        cams, scale = outdoor_scene(cfg, rng, b)
+        draw, scale = outdoor_scene(cfg, rng, b)
     else:
         raise ValueError(f"not a world family: {cfg.family!r}")
+    cams = clear_cameras(cfg, M.merge(b.meshes), draw)
     mats = world_materials(rng["materials"], cfg, b.objects, photos)
     light = world_light(rng["materials"], cfg, outdoor=cfg.family == "outdoor", shadow_distance=shadow)
     return b, mats, cams, light, scale
