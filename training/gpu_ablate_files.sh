@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The paper's ablations on the GPU machine without Warp there: four runs from scratch with
+# the same seed, data (the packed train scenes rendered here, carried as PACK) and wall-time
+# budget, side by side on one GPU, differing only in the model flag under test: full (ADIA
+# z-score + ADRP), ADIA linear, ADIA off, ADRP off. Torch kernel backend, bf16 autocast.
+#
+#   PACK=runs/c1 bash training/gpu_ablate_files.sh SECONDS [extra train options]
+#
+# AMP=off runs it on a CPU (a plumbing check: AMP=off bash ... 60 --max-size 64).
+#
+# With no PACK, trains on the scenes a call before left in /tmp/scenes on a warm machine.
+# Leaves in $OUT: ablate_<name>.pt (final weights, weights only, ~10 MiB each) and
+# ablate_logs.tgz (the four train_log.jsonl and stdout logs). Score them here on the
+# validation split: python training/validate.py ablate_*.pt
+set -uo pipefail
+budget=$1; shift
+export PYTHONPATH=$PWD PYTHONUNBUFFERED=1
+out=${OUT:-/tmp/out}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
+if [ -n "${PACK:-}" ] && [ -d "$PACK" ]; then
+  python3 training/pack_scenes.py unpack "$PACK" /tmp/scenes
+elif ! ls /tmp/scenes/*/pair.txt >/dev/null 2>&1; then
+  echo "no pack (PACK=${PACK:-}) and no scenes in /tmp/scenes: carry a pack"; exit 2
+fi
+common=(--data scenes:/tmp/scenes --backend torch --amp "${AMP:-bf16}" --batch-size 4 --num-src 4 --loss-unit interval
+        --max-steps 1000000 --epochs 100000 --ckpt-every 100 --log-every 10 --image-every 100000000 --workers 3
+        --seed 11 --no-progress "$@")
+declare -A flags=([full]="" [adia_linear]="--adia linear" [adia_off]="--adia off" [adrp_off]="--no-adrp")
+names=(full adia_linear adia_off adrp_off)
+pids=()
+for name in "${names[@]}"; do
+  rm -rf "/tmp/ablate_$name"
+  # shellcheck disable=SC2086
+  python3 -m aramvs.cli.main train --out "/tmp/ablate_$name" "${common[@]}" ${flags[$name]} \
+    > "/tmp/ablate_$name.out" 2>&1 &
+  pids+=($!)
+done
+# SIGTERM after SECONDS: each trainer finishes its step and writes its checkpoint
+( sleep "$budget"; kill -TERM "${pids[@]}" 2>/dev/null; sleep 60; kill -KILL "${pids[@]}" 2>/dev/null ) >/dev/null 2>&1 &
+watch=$!
+wait "${pids[@]}"
+pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
+for name in "${names[@]}"; do
+  grep -v 'libpng warning' "/tmp/ablate_$name.out" | tail -n 2
+  python3 - "/tmp/ablate_$name" "$out/ablate_$name.pt" "$name" <<'PY'
+import json, statistics as st, sys
+from aramvs.checkpoint import load_checkpoint, save_checkpoint
+run, dest, name = sys.argv[1:]
+ck = load_checkpoint(run + "/ckpt/last.pt")
+save_checkpoint(dest, dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
+                           train_config=ck["train_config"],
+                           meta={"tag": "ablation-final", "summary": f"ablation {name}: step {ck['step']}, from scratch"}))
+tr = [r for r in map(json.loads, open(run + "/train_log.jsonl")) if "loss" in r]
+print(f"{name}: steps {ck['step']}  last-20 loss {st.median(r['loss'] for r in tr[-20:]):.3f}  "
+      f"sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}")
+PY
+done
+tar czf "$out/ablate_logs.tgz" -C /tmp ablate_full/train_log.jsonl ablate_adia_linear/train_log.jsonl \
+  ablate_adia_off/train_log.jsonl ablate_adrp_off/train_log.jsonl \
+  ablate_full.out ablate_adia_linear.out ablate_adia_off.out ablate_adrp_off.out
