@@ -89,13 +89,17 @@ class TestAdaptation:
         weights shipped first on 2026-12-17 (world v2 scene): photometric 0.646 -> 0.613,
         depth error 0.138 -> 0.108 scene units; cpu3 weights (world v3): 0.563 -> 0.538 but
         depth error 0.0754 -> 0.0829 (up 10 %: this test was an expected failure then); gpu1
-        weights: 0.590 -> 0.541, depth error 0.0925 -> 0.0841 (down 9 %)."""
+        weights: 0.590 -> 0.541, depth error 0.0925 -> 0.0841 (down 9 %). cpu6 weights
+        (shipped 2026-12-20): at lr 3e-4 the depth error rose 0.0843 -> 0.0950 (the model
+        starts nearer the truth and the larger steps overshoot it); at the command's default
+        lr 1e-4, used here since: photometric 0.578 -> 0.546, depth error 0.0843 -> 0.0794
+        (down 6 %)."""
         from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
         from aramvs.weights import bundled_checkpoint
 
         gt, nd = object_scenes
         before = _evaluate(bundled_checkpoint(), gt)
-        res = adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=20, lr=3e-4, ckpt_every=100),
+        res = adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=20, lr=1e-4, ckpt_every=100),
                           init_checkpoint=bundled_checkpoint(), device="cpu", progress=False)
         after = _evaluate(Path(res["checkpoint"]), gt)
         assert res["steps"] == 20 and len(_log(tmp_path / "a")) == 20
