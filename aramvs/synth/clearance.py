@@ -85,7 +85,7 @@ def probe_views(mesh: TriMesh, cameras: Sequence[tuple[np.ndarray, np.ndarray]],
         One :class:`ViewProbe` per camera.
     """
     from aramvs.kernels import _launch
-    from aramvs.kernels import synth as k
+    from aramvs.synth.render import cast_rays
 
     wp = _launch.warp()
     dev = _probe_device()
@@ -105,16 +105,9 @@ def probe_views(mesh: TriMesh, cameras: Sequence[tuple[np.ndarray, np.ndarray]],
         R, t = E[:3, :3], E[:3, 3]
         dirs.append(d_cam @ R)  # R^T d per ray
         origins.append(np.broadcast_to(-R.T @ t, d_cam.shape))
-    o = np.concatenate(origins).astype(np.float32)
     d = np.concatenate(dirs)
-    n = len(o)
-    t_out = wp.zeros(n, dtype=float, device=dev)
-    face = wp.zeros(n, dtype=int, device=dev)
-    wp.launch(k.ray_hits_kernel, dim=n,
-              inputs=[wmesh.id, wp.array(o, dtype=wp.vec3, device=dev),
-                      wp.array(d.astype(np.float32), dtype=wp.vec3, device=dev), 1.0e30],
-              outputs=[t_out, face], device=dev)
-    t_np, f_np = t_out.numpy(), face.numpy()
+    n = len(d)
+    t_np, f_np = cast_rays(wmesh, np.concatenate(origins), d, dev)
     hit = f_np >= 0
     back = np.zeros(n, bool)
     back[hit] = np.einsum("ij,ij->i", normals[f_np[hit]], d[hit]) > 0

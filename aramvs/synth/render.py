@@ -320,13 +320,23 @@ class Renderer:
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray, max_t: float = 1.0e30) -> tuple[np.ndarray, np.ndarray]:
         """First hit of each ray: parameter t [P] in multiples of ``|dir|`` (0: miss) and face [P] (-1)."""
-        wp, k = self._wp, self._k
-        n = len(origins)
-        t = wp.zeros(n, dtype=float, device=self.device)
-        face = wp.zeros(n, dtype=int, device=self.device)
-        if n:
-            wp.launch(k.ray_hits_kernel, dim=n,
-                      inputs=[self._mesh.id, wp.array(np.asarray(origins, np.float32), dtype=wp.vec3, device=self.device),
-                              wp.array(np.asarray(dirs, np.float32), dtype=wp.vec3, device=self.device), float(max_t)],
-                      outputs=[t, face], device=self.device)
-        return t.numpy(), face.numpy()
+        return cast_rays(self._mesh, origins, dirs, self.device, max_t)
+
+
+def cast_rays(mesh, origins: np.ndarray, dirs: np.ndarray, device: str,
+              max_t: float = 1.0e30) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of each ray in a ``wp.Mesh`` on ``device``: t [P] in multiples of ``|dir|``
+    (0: miss) and face [P] (-1: miss); :meth:`Renderer.cast` without the materials."""
+    k = _kernels()
+    from aramvs.kernels import _launch
+
+    wp = _launch.warp()
+    n = len(origins)
+    t = wp.zeros(n, dtype=float, device=device)
+    face = wp.zeros(n, dtype=int, device=device)
+    if n:
+        wp.launch(k.ray_hits_kernel, dim=n,
+                  inputs=[mesh.id, wp.array(np.asarray(origins, np.float32), dtype=wp.vec3, device=device),
+                          wp.array(np.asarray(dirs, np.float32), dtype=wp.vec3, device=device), float(max_t)],
+                  outputs=[t, face], device=device)
+    return t.numpy(), face.numpy()
