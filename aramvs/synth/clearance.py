@@ -19,7 +19,7 @@ import numpy as np
 
 from aramvs.synth.meshes import TriMesh
 
-__all__ = ["ClearanceConfig", "ViewProbe", "blocked_views", "probe_views"]
+__all__ = ["ClearanceConfig", "MeshProbe", "ViewProbe", "blocked_views", "probe_views"]
 
 
 @dataclass(frozen=True)
@@ -71,9 +71,60 @@ def _probe_device() -> str:
         return "cuda:0"
 
 
+class MeshProbe:
+    """A scene mesh made ready for probing once (its BVH and face normals), then probed for as
+    many camera draws as needed.
+
+    Args:
+        mesh: the scene (vertices, faces, object ids).
+    """
+
+    def __init__(self, mesh: TriMesh):
+        from aramvs.kernels import _launch
+
+        wp = _launch.warp()
+        self.device = _probe_device()
+        V = np.asarray(mesh.vertices, np.float64)
+        F = np.asarray(mesh.faces, np.int64)
+        self._normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        self._object_id = np.asarray(mesh.object_id)
+        self._points = wp.array(V.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self._indices = wp.array(F.astype(np.int32).ravel(), dtype=int, device=self.device)
+        self._mesh = wp.Mesh(points=self._points, indices=self._indices)
+
+    def views(self, cameras: Sequence[tuple[np.ndarray, np.ndarray]], *,
+              grid: tuple[int, int] = (32, 24)) -> list[ViewProbe]:
+        """Cast ``grid`` rays from every camera (see :func:`probe_views`)."""
+        from aramvs.synth.render import cast_rays
+
+        cols, rows = grid
+        origins, dirs = [], []
+        for K, E in cameras:
+            K, E = np.asarray(K, np.float64), np.asarray(E, np.float64)
+            u, v = np.meshgrid((np.arange(cols) + 0.5) * 2.0 * K[0, 2] / cols,
+                               (np.arange(rows) + 0.5) * 2.0 * K[1, 2] / rows)
+            pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1)
+            d_cam = pix @ np.linalg.inv(K).T  # z = 1: the hit parameter is the z-depth
+            R, t = E[:3, :3], E[:3, 3]
+            dirs.append(d_cam @ R)  # R^T d per ray
+            origins.append(np.broadcast_to(-R.T @ t, d_cam.shape))
+        d = np.concatenate(dirs)
+        n = len(d)
+        t_np, f_np = cast_rays(self._mesh, np.concatenate(origins), d, self.device)
+        hit = f_np >= 0
+        back = np.zeros(n, bool)
+        back[hit] = np.einsum("ij,ij->i", self._normals[f_np[hit]], d[hit]) > 0
+        oid = np.full(n, -1, np.int32)
+        oid[hit] = self._object_id[f_np[hit]]
+        depth = np.where(hit, t_np, 0.0).astype(np.float32)
+        r = cols * rows
+        return [ViewProbe(depth=depth[i * r:(i + 1) * r], back=back[i * r:(i + 1) * r],
+                          object_id=oid[i * r:(i + 1) * r]) for i in range(len(cameras))]
+
+
 def probe_views(mesh: TriMesh, cameras: Sequence[tuple[np.ndarray, np.ndarray]], *,
                 grid: tuple[int, int] = (32, 24)) -> list[ViewProbe]:
-    """Cast ``grid`` rays from every camera into ``mesh``.
+    """Cast ``grid`` rays from every camera into ``mesh`` (one draw; :class:`MeshProbe` for several).
 
     Args:
         mesh: the scene (vertices, faces, object ids).
@@ -84,39 +135,7 @@ def probe_views(mesh: TriMesh, cameras: Sequence[tuple[np.ndarray, np.ndarray]],
     Returns:
         One :class:`ViewProbe` per camera.
     """
-    from aramvs.kernels import _launch
-    from aramvs.synth.render import cast_rays
-
-    wp = _launch.warp()
-    dev = _probe_device()
-    V = np.asarray(mesh.vertices, np.float64)
-    F = np.asarray(mesh.faces, np.int64)
-    normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    wmesh = wp.Mesh(points=wp.array(V.astype(np.float32), dtype=wp.vec3, device=dev),
-                    indices=wp.array(F.astype(np.int32).ravel(), dtype=int, device=dev))
-    cols, rows = grid
-    origins, dirs = [], []
-    for K, E in cameras:
-        K, E = np.asarray(K, np.float64), np.asarray(E, np.float64)
-        u, v = np.meshgrid((np.arange(cols) + 0.5) * 2.0 * K[0, 2] / cols,
-                           (np.arange(rows) + 0.5) * 2.0 * K[1, 2] / rows)
-        pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1)
-        d_cam = pix @ np.linalg.inv(K).T  # z = 1: the hit parameter is the z-depth
-        R, t = E[:3, :3], E[:3, 3]
-        dirs.append(d_cam @ R)  # R^T d per ray
-        origins.append(np.broadcast_to(-R.T @ t, d_cam.shape))
-    d = np.concatenate(dirs)
-    n = len(d)
-    t_np, f_np = cast_rays(wmesh, np.concatenate(origins), d, dev)
-    hit = f_np >= 0
-    back = np.zeros(n, bool)
-    back[hit] = np.einsum("ij,ij->i", normals[f_np[hit]], d[hit]) > 0
-    oid = np.full(n, -1, np.int32)
-    oid[hit] = np.asarray(mesh.object_id)[f_np[hit]]
-    depth = np.where(hit, t_np, 0.0).astype(np.float32)
-    r = cols * rows
-    return [ViewProbe(depth=depth[i * r:(i + 1) * r], back=back[i * r:(i + 1) * r], object_id=oid[i * r:(i + 1) * r])
-            for i in range(len(cameras))]
+    return MeshProbe(mesh).views(cameras, grid=grid)
 
 
 def blocked_views(probes: Sequence[ViewProbe], near: float, config: ClearanceConfig = ClearanceConfig()) -> np.ndarray:

@@ -443,16 +443,17 @@ def clear_cameras(cfg: SynthConfig, mesh: M.TriMesh, draw) -> tuple:
     stream, and the first unblocked draw (else the least blocked one) is kept.
     ``clearance_retries = 0`` keeps the first draw unprobed.
     """
-    from aramvs.synth.clearance import ClearanceConfig, blocked_views, probe_views
+    from aramvs.synth.clearance import ClearanceConfig, MeshProbe, blocked_views
 
     cams, near = draw()
     if cfg.clearance_retries <= 0:
         return cams
     rule = ClearanceConfig(max_back=cfg.clearance_max_back, max_near=cfg.clearance_max_near,
                            retries=cfg.clearance_retries)
+    probe = MeshProbe(mesh)  # the geometry stays; only the cameras are drawn again
     best = None
     for attempt in range(rule.retries + 1):
-        n = int(blocked_views(probe_views(mesh, cams, grid=rule.grid), near, rule).sum())
+        n = int(blocked_views(probe.views(cams, grid=rule.grid), near, rule).sum())
         if best is None or n < best[0]:
             best = (n, cams)
         if n == 0 or attempt == rule.retries:
