@@ -179,6 +179,23 @@ class TestTrainLoop:
         assert cli(["train", "--data", str(scene), "--out", str(tmp_path / "r"), "--init", str(bad), *TINY]) == 2
         assert "refused to load" in capsys.readouterr().err
 
+    def test_init_into_an_ablation_drops_the_modules_it_lacks(self, scene, tmp_path, capsys):
+        full = tmp_path / "full"
+        assert cli(["train", "--data", str(scene), "--out", str(full), "--max-steps", "1", *TINY]) == 0
+        src = _weights(full)
+        capsys.readouterr()
+        abl = tmp_path / "no_adrp"
+        assert cli(["train", "--data", str(scene), "--out", str(abl), "--max-steps", "1", "--init",
+                    str(full / "ckpt" / "last.pt"), "--no-adrp", "--lr", "1e-30", *TINY]) == 0
+        err = capsys.readouterr().err
+        assert "left out" in err and "adrp.scn" in err
+        ck = load_checkpoint(abl / "ckpt" / "last.pt")
+        assert ck["model_config"]["adrp"] is False
+        got = ck["model"]
+        assert not any(k.startswith("adrp.scn") for k in got)
+        shared = [k for k in got if k in src and "running" not in k and "num_batches" not in k]
+        assert shared and all(torch.allclose(got[k], src[k], rtol=0, atol=1e-20) for k in shared)  # the loaded ones
+
 
 class TestDistributed:
     def test_two_gloo_ranks_match_single_process(self, room, tmp_path):
