@@ -6,7 +6,10 @@
 #
 #   PACK=runs/c1 bash training/gpu_ablate_files.sh SECONDS [extra train options]
 #
-# AMP=off runs it on a CPU (a plumbing check: AMP=off bash ... 60 --max-size 64).
+# AMP=off runs it on a CPU (a plumbing check: AMP=off bash ... 60 --max-size 64); SCENES=DIR
+# trains on unpacked scenes there instead of a PACK. INIT=CKPT (or INIT=bundled) fine-tunes
+# all four from one trained model instead of training from scratch (the --no-adrp run leaves
+# its scale network out); give --max-steps N for the same number of steps on a shared CPU.
 #
 # With no PACK, trains on the scenes a call before left in /tmp/scenes on a warm machine.
 # Leaves in $OUT: ablate_<name>.pt (final weights, weights only, ~10 MiB each) and
@@ -17,13 +20,18 @@ budget=$1; shift
 export PYTHONPATH=$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
-if [ -n "${PACK:-}" ] && [ -d "$PACK" ]; then
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null || echo "no GPU"
+scenes=${SCENES:-/tmp/scenes}
+if [ -n "${SCENES:-}" ]; then
+  ls "$scenes"/*/pair.txt >/dev/null 2>&1 || { echo "SCENES=$scenes holds no scenes"; exit 2; }
+elif [ -n "${PACK:-}" ] && [ -d "$PACK" ]; then
   python3 training/pack_scenes.py unpack "$PACK" /tmp/scenes
 elif ! ls /tmp/scenes/*/pair.txt >/dev/null 2>&1; then
   echo "no pack (PACK=${PACK:-}) and no scenes in /tmp/scenes: carry a pack"; exit 2
 fi
-common=(--data scenes:/tmp/scenes --backend torch --amp "${AMP:-bf16}" --batch-size 4 --num-src 4 --loss-unit interval
+init=()
+[ -n "${INIT:-}" ] && init=(--init "$INIT")
+common=(--data "scenes:$scenes" "${init[@]}" --backend torch --amp "${AMP:-bf16}" --batch-size 4 --num-src 4 --loss-unit interval
         --max-steps 1000000 --epochs 100000 --ckpt-every 100 --log-every 10 --image-every 100000000 --workers 3
         --seed 11 --no-progress "$@")
 declare -A flags=([full]="" [adia_linear]="--adia linear" [adia_off]="--adia off" [adrp_off]="--no-adrp")
@@ -44,13 +52,14 @@ pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
 for name in "${names[@]}"; do
   grep -v 'libpng warning' "/tmp/ablate_$name.out" | tail -n 2
   python3 - "/tmp/ablate_$name" "$out/ablate_$name.pt" "$name" <<'PY'
-import json, statistics as st, sys
+import json, os, statistics as st, sys
 from aramvs.checkpoint import load_checkpoint, save_checkpoint
 run, dest, name = sys.argv[1:]
 ck = load_checkpoint(run + "/ckpt/last.pt")
 save_checkpoint(dest, dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
                            train_config=ck["train_config"],
-                           meta={"tag": "ablation-final", "summary": f"ablation {name}: step {ck['step']}, from scratch"}))
+                           meta={"tag": "ablation-final",
+                                 "summary": f"ablation {name}: step {ck['step']}, {os.environ.get('INIT') and 'from ' + os.environ['INIT'] or 'from scratch'}"}))
 tr = [r for r in map(json.loads, open(run + "/train_log.jsonl")) if "loss" in r]
 print(f"{name}: steps {ck['step']}  last-20 loss {st.median(r['loss'] for r in tr[-20:]):.3f}  "
       f"sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}")

@@ -11,6 +11,7 @@ machines (a GPU run on packed scenes, a CPU run on the stream) on one footing.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -28,6 +29,10 @@ def main(argv=None) -> int:
     ap.add_argument("--num-src", type=int, default=4)
     ap.add_argument("--families", default="objects,room,outdoor,weak")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--adia", choices=("zscore", "linear", "off"), default=None,
+                    help="score with this ADIA mode instead of the checkpoint's (the ablation at inference)")
+    ap.add_argument("--no-adrp", action="store_true",
+                    help="score without ADRP (its scale network's weights are left out)")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     import torch
@@ -43,14 +48,20 @@ def main(argv=None) -> int:
     val = Validator(cfg, torch.device("cpu"), amp=False)
     for path in args.checkpoints:
         ck = load_checkpoint(path)
-        model = ARAIMVSNet(ModelConfig.from_dict(ck["model_config"]), backend=args.backend)
-        model.load_state_dict(ck["model"])
+        mc = ModelConfig.from_dict(ck["model_config"])
+        if args.adia or args.no_adrp:
+            mc = dataclasses.replace(mc, adia_mode=args.adia or mc.adia_mode, adrp=mc.adrp and not args.no_adrp)
+        model = ARAIMVSNet(mc, backend=args.backend)
+        own = model.state_dict()
+        model.load_state_dict({k: v for k, v in ck["model"].items() if k in own})
         res = val.run(model)
         a = res["all"]
         fams = "  ".join(f"{k} {v['e1'] * 100:.2f}" for k, v in res.items() if k != "all")
-        print(f"{path}: step {ck.get('step')}  e1 {a['e1'] * 100:.2f}%  e3 {a['e3'] * 100:.2f}%  "
+        tag = f" [adia {mc.adia_mode}, adrp {'on' if mc.adrp else 'off'}]" if args.adia or args.no_adrp else ""
+        print(f"{path}{tag}: step {ck.get('step')}  e1 {a['e1'] * 100:.2f}%  e3 {a['e3'] * 100:.2f}%  "
               f"epe {a['epe']:.2f}  ({fams})")
-        print(json.dumps({"checkpoint": str(path), "step": ck.get("step"), "val": res}))
+        print(json.dumps({"checkpoint": str(path), "step": ck.get("step"), "adia": mc.adia_mode, "adrp": mc.adrp,
+                          "val": res}))
     return 0
 
 
