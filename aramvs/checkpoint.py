@@ -94,6 +94,30 @@ def build_model(ckpt: dict[str, Any], *, backend: str = "auto", where: str | Pat
     return model
 
 
+def load_weights(model: torch.nn.Module, weights: dict[str, Any], where: str | Path = "<checkpoint>") -> list[str]:
+    """Load ``weights`` into ``model``, leaving out those of modules the model does not have.
+
+    For a model built with a component turned off (``--no-adrp`` has no scale network)
+    from the weights of the full one. Every weight the model has must be there with its
+    shape, else a CheckpointError names ``where``. Returns the names left out; a note on
+    stderr lists their modules.
+    """
+    import sys
+
+    own = model.state_dict()
+    extra = sorted(k for k in weights if k not in own)
+    try:
+        model.load_state_dict({k: v for k, v in weights.items() if k in own})
+    except RuntimeError as e:
+        detail = "; ".join(line.strip() for line in str(e).splitlines()[:2])
+        raise CheckpointError(f"{where}: weights do not match the model configuration ({detail[:300]})") from None
+    if extra:
+        mods = sorted({".".join(k.split(".")[:2]) for k in extra})
+        print(f"note: {where}: {len(extra)} weights of modules this model configuration does not have "
+              f"are left out ({', '.join(mods)})", file=sys.stderr)
+    return extra
+
+
 def export_model(src: str | Path, dst: str | Path, meta: dict[str, Any] | None = None) -> Path:
     """Write a weights-only copy of a training checkpoint (no optimizer / RNG state).
 

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import torch
 
-    from aramvs.checkpoint import load_checkpoint
+    from aramvs.checkpoint import load_checkpoint, load_weights
     from aramvs.model import ARAIMVSNet, ModelConfig
     from aramvs.train.config import TrainConfig
     from aramvs.train.validate import Validator
@@ -52,8 +52,7 @@ def main(argv=None) -> int:
         if args.adia or args.no_adrp:
             mc = dataclasses.replace(mc, adia_mode=args.adia or mc.adia_mode, adrp=mc.adrp and not args.no_adrp)
         model = ARAIMVSNet(mc, backend=args.backend)
-        own = model.state_dict()
-        model.load_state_dict({k: v for k, v in ck["model"].items() if k in own})
+        load_weights(model, ck["model"], path)
         res = val.run(model)
         a = res["all"]
         fams = "  ".join(f"{k} {v['e1'] * 100:.2f}" for k, v in res.items() if k != "all")

@@ -16,7 +16,6 @@ checkpoints (:meth:`_Run.checkpoint`).
 from __future__ import annotations
 
 import signal
-import sys
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ from typing import Callable
 import torch
 
 from aramvs import distributed
-from aramvs.checkpoint import load_checkpoint, save_checkpoint
+from aramvs.checkpoint import load_checkpoint, load_weights, save_checkpoint
 from aramvs.errors import CheckpointError, ConfigError, ResourceError
 from aramvs.train.config import TrainConfig
 from aramvs.train.logging import TrainLogger
@@ -95,26 +94,6 @@ def _open_run(model_config, cfg: TrainConfig, resume: bool):
     return info, last, state, model_config
 
 
-def _load_init_weights(model, weights: dict, path: str) -> None:
-    """Load ``--init`` weights; weights of modules the configuration turned off are dropped.
-
-    An ablation fine-tuned from a full model (``--init bundled --no-adrp``) has no scale
-    network: those weights are left out, with a note naming the modules. Every weight the
-    model has must be in the checkpoint with its shape, else a CheckpointError names the file.
-    """
-    own = model.state_dict()
-    extra = sorted(k for k in weights if k not in own)
-    try:
-        model.load_state_dict({k: v for k, v in weights.items() if k in own})
-    except RuntimeError as e:
-        detail = "; ".join(line.strip() for line in str(e).splitlines()[:2])
-        raise CheckpointError(f"{path}: weights do not match the model configuration ({detail[:300]})") from None
-    if extra:
-        mods = sorted({".".join(k.split(".")[:2]) for k in extra})
-        print(f"note: --init {path}: {len(extra)} weights of modules this model configuration does not have "
-              f"are left out ({', '.join(mods)})", file=sys.stderr)
-
-
 def _build_model(model_config, cfg: TrainConfig, info, init_weights: str | None, state: dict | None,
                  backend: str = "auto"):
     """(the model, the module the loop calls: the model or its DDP wrapper)."""
@@ -124,7 +103,7 @@ def _build_model(model_config, cfg: TrainConfig, info, init_weights: str | None,
     model = ARAIMVSNet(model_config, backend=backend).to(info.device)
     if init_weights and state is None:
         init = load_checkpoint(init_weights)
-        _load_init_weights(model, init["model"], init_weights)
+        load_weights(model, init["model"], f"--init {init_weights}")
     if cfg.sync_bn and info.enabled:
         if info.device.type != "cuda":
             raise ConfigError("train: --sync-bn needs CUDA devices (torch's SyncBatchNorm has no CPU version)")
