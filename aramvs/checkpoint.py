@@ -19,6 +19,7 @@ does not have this layout, raises :class:`aramvs.errors.CheckpointError` naming 
 from __future__ import annotations
 
 import pickle
+import sys
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -102,8 +103,6 @@ def load_weights(model: torch.nn.Module, weights: dict[str, Any], where: str | P
     shape, else a CheckpointError names ``where``. Returns the names left out; a note on
     stderr lists their modules.
     """
-    import sys
-
     own = model.state_dict()
     extra = sorted(k for k in weights if k not in own)
     try:
