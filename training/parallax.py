@@ -1,0 +1,139 @@
+"""How resolvable is one depth interval? Parallax per interval against the error of each method.
+
+    python training/parallax.py CACHE RUNS [--num-src 4] [--out runs/parallax.json]
+
+CACHE is a scoreboard's scene cache (``aramvs scoreboard --cache``: one GT scene folder per
+test scene, ``<family>_s<seed>_<W>x<H>_v<views>``); RUNS is a scoreboard output's ``runs/``
+folder (``RUNS/<method>/<family>_s<seed>/depth/depth_est/*.pfm``).
+
+For every valid GT pixel of every reference view, the "parallax per interval" is how far
+(in pixels) the pixel's projection into a source view moves when its depth grows by one
+evaluation interval ((d_max - d_min) / 128 by the percentile rule of the evaluation
+table), taking the largest over the view's first ``--num-src`` sources of pair.txt whose
+image the point lands in. A matcher that localises a match to a tenth of a pixel still
+cannot place a depth within one interval where this is below about 0.1 px. Pixels are
+binned by it; for each bin the table gives the share of pixels and each method's e1 %
+(|error| > 1 interval) there, per family: where the errors sit tells whether they come from
+geometry (too little parallax for the e1 rule) or from matching.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BINS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, np.inf)
+
+
+def parallax_per_interval(K_ref, E_ref, depth, unit, sources, hw) -> np.ndarray:
+    """[H, W] largest image motion (px) over ``sources`` [(K, E)] of a depth step of ``unit``.
+
+    Pixels with no valid depth, or that land in no source image, get 0.
+    """
+    H, W = hw
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    rays = np.linalg.inv(K_ref) @ np.stack([u.ravel(), v.ravel(), np.ones(H * W)])  # [3, N]
+    d = depth.ravel().astype(np.float64)
+    ok = np.isfinite(d) & (d > 0)
+    d = np.where(ok, d, 1.0)
+    inv = np.linalg.inv(E_ref)
+    best = np.zeros(H * W)
+    for K, E in sources:
+        M = E @ inv  # reference camera -> source camera
+        pts = []
+        for dd in (d, d + unit):
+            X = M[:3, :3] @ (rays * dd) + M[:3, 3:4]
+            x = K @ X
+            pts.append((x[:2] / np.where(np.abs(x[2]) > 1e-12, x[2], 1e-12), X[2]))
+        (p0, z0), (p1, z1) = pts
+        inside = (z0 > 0) & (z1 > 0) & (p0[0] >= 0) & (p0[0] <= W - 1) & (p0[1] >= 0) & (p0[1] <= H - 1)
+        motion = np.where(inside, np.hypot(*(p1 - p0)), 0.0)
+        best = np.maximum(best, motion)
+    return np.where(ok, best, 0.0).reshape(H, W)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("cache", type=Path)
+    ap.add_argument("runs", type=Path)
+    ap.add_argument("--num-src", type=int, default=4)
+    ap.add_argument("--out", type=Path, default=None, help="write the table as JSON too")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    from aramvs.data.images import read_depth, read_mask
+    from aramvs.data.pfm import read_pfm
+    from aramvs.data.scene import Scene
+    from aramvs.eval.depth import percentile_interval
+
+    methods = sorted(p.name for p in args.runs.iterdir() if p.is_dir())
+    nb = len(BINS) - 1
+    stats: dict[str, dict] = {}  # family -> {"pixels": [nb], method: [nb] error counts}
+    for sd in sorted(p for p in args.cache.iterdir() if (p / "pair.txt").is_file()):
+        m = re.match(r"(\w+?)_s(\d+)_", sd.name)
+        if not m:
+            continue
+        family, key = m.group(1), f"{m.group(1)}_s{m.group(2)}"
+        preds = {me: args.runs / me / key / "depth" / "depth_est" for me in methods}
+        if not all(p.is_dir() for p in preds.values()):
+            continue
+        scene = Scene.load(sd)
+        fam = stats.setdefault(family, {"pixels": np.zeros(nb), **{me: np.zeros(nb) for me in methods}})
+        for vid, view in scene.views.items():
+            files = {me: p / f"{vid:08d}.pfm" for me, p in preds.items()}
+            if view.depth is None or not all(f.is_file() for f in files.values()):
+                continue
+            gt = read_depth(view.depth)
+            mask = read_mask(view.mask) if view.mask is not None else None
+            valid = np.isfinite(gt) & (gt > 0) & (mask if mask is not None else True)
+            unit = float(percentile_interval(gt, mask=mask)[0])
+            if not np.isfinite(unit):
+                continue
+            srcs = [scene.views[s].camera for s, _ in scene.pairs.get(vid, [])[: args.num_src]]
+            par = parallax_per_interval(view.camera.K, view.camera.E, np.where(valid, gt, 0.0), unit,
+                                        [(c.K, c.E) for c in srcs], gt.shape)
+            b = np.clip(np.digitize(par[valid], BINS) - 1, 0, nb - 1)
+            fam["pixels"] += np.bincount(b, minlength=nb)
+            for me, f in files.items():
+                pred = read_pfm(f)
+                err = np.abs(pred[valid] - gt[valid])
+                bad = ~(np.isfinite(err) & (err <= unit))
+                fam[me] += np.bincount(b, weights=bad.astype(np.float64), minlength=nb)
+    if not stats:
+        print(f"no scene of {args.cache} has predictions of every method under {args.runs}", file=sys.stderr)
+        return 2
+    names = [f"{BINS[i]:g}-{BINS[i + 1]:g} px" for i in range(nb)]
+    table = {}
+    tot = {"pixels": np.zeros(nb), **{me: np.zeros(nb) for me in methods}}
+    for family in sorted(stats) + ["all"]:
+        s = tot if family == "all" else stats[family]
+        if family != "all":
+            for k in tot:
+                tot[k] += s[k]
+        px = s["pixels"]
+        table[family] = {"pixels": int(px.sum()), "bins": names,
+                         "share": (100 * px / max(px.sum(), 1)).round(1).tolist(),
+                         **{f"e1_{me}": [round(100 * e / p, 1) if p else None for e, p in zip(s[me], px)] for me in methods},
+                         **{f"e1_{me}_all": round(100 * s[me].sum() / max(px.sum(), 1), 1) for me in methods},
+                         **{f"e1_{me}_share": [round(100 * e / max(px.sum(), 1), 1) for e in s[me]] for me in methods}}
+    print(f"parallax per interval (largest over the first {args.num_src} sources), share of GT pixels and e1 % per bin")
+    print("| family | row | " + " | ".join(names) + " | all |")
+    print("|---|---|" + "---|" * (nb + 1))
+    for family, t in table.items():
+        print(f"| {family} | share of pixels % | " + " | ".join(f"{x:.1f}" for x in t["share"]) + " | 100 |")
+        for me in methods:
+            print(f"| {family} | {me} e1 % in the bin | "
+                  + " | ".join("-" if x is None else f"{x:.1f}" for x in t[f"e1_{me}"]) + f" | {t[f'e1_{me}_all']:.1f} |")
+            print(f"| {family} | {me} errors, % of all pixels | " + " | ".join(f"{x:.1f}" for x in t[f"e1_{me}_share"])
+                  + f" | {t[f'e1_{me}_all']:.1f} |")
+    if args.out:
+        args.out.write_text(json.dumps(table, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
