@@ -1,10 +1,11 @@
 """How resolvable is one depth interval? Parallax per interval against the error of each method.
 
-    python training/parallax.py CACHE RUNS [--num-src 4] [--out runs/parallax.json]
+    python training/parallax.py OUT/cache OUT/runs [--num-src 4] [--out parallax.json]
 
-CACHE is a scoreboard's scene cache (``aramvs scoreboard --cache``: one GT scene folder per
-test scene, ``<family>_s<seed>_<W>x<H>_v<views>``); RUNS is a scoreboard output's ``runs/``
-folder (``RUNS/<method>/<family>_s<seed>/depth/depth_est/*.pfm``).
+The two folders are those of a run of ``aramvs scoreboard --out OUT``: its scene cache
+(OUT/cache, or what ``--cache`` named: one GT scene folder per test scene,
+``<family>_s<seed>_<W>x<H>_v<views>``) and its method runs
+(``OUT/runs/<method>/<family>_s<seed>/depth/depth_est/*.pfm``).
 
 For every valid GT pixel of every reference view, the "parallax per interval" is how far
 (in pixels) the pixel's projection into a source view moves when its depth grows by one
@@ -59,8 +60,8 @@ def parallax_per_interval(K_ref, E_ref, depth, unit, sources, hw) -> np.ndarray:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("cache", type=Path)
-    ap.add_argument("runs", type=Path)
+    ap.add_argument("cache", type=Path, help="the scoreboard's scene cache (OUT/cache)")
+    ap.add_argument("runs", type=Path, help="the scoreboard's method runs (OUT/runs)")
     ap.add_argument("--num-src", type=int, default=4)
     ap.add_argument("--out", type=Path, default=None, help="write the table as JSON too")
     args = ap.parse_args(argv)
