@@ -71,6 +71,10 @@ def main(argv=None) -> int:
     from aramvs.data.scene import Scene
     from aramvs.eval.depth import percentile_interval
 
+    for what, d in (("scene cache", args.cache), ("method runs", args.runs)):
+        if not d.is_dir():
+            print(f"{what} {d}: not a folder (see --help)", file=sys.stderr)
+            return 2
     methods = sorted(p.name for p in args.runs.iterdir() if p.is_dir())
     nb = len(BINS) - 1
     stats: dict[str, dict] = {}  # family -> {"pixels": [nb], method: [nb] error counts}

@@ -56,3 +56,17 @@ class TestParallaxPerInterval:
         K, h, w = _K(), 48, 64
         par = px.parallax_per_interval(K, _E(), np.full((h, w), 3.0), 0.1, [(K, _E())], (h, w))
         assert np.allclose(par, 0.0)
+
+
+class TestMain:
+    def test_missing_folders_named(self, px, tmp_path, capsys):
+        assert px.main([str(tmp_path / "nocache"), str(tmp_path)]) == 2
+        assert "scene cache" in capsys.readouterr().err
+        assert px.main([str(tmp_path), str(tmp_path / "noruns")]) == 2
+        assert "method runs" in capsys.readouterr().err
+
+    def test_no_matching_scene(self, px, tmp_path, capsys):
+        (tmp_path / "cache").mkdir()
+        (tmp_path / "runs" / "network").mkdir(parents=True)
+        assert px.main([str(tmp_path / "cache"), str(tmp_path / "runs")]) == 2
+        assert "no scene" in capsys.readouterr().err
