@@ -70,3 +70,42 @@ class TestMain:
         (tmp_path / "runs" / "network").mkdir(parents=True)
         assert px.main([str(tmp_path / "cache"), str(tmp_path / "runs")]) == 2
         assert "no scene" in capsys.readouterr().err
+
+    def test_table_of_a_two_view_scene(self, px, tmp_path):
+        """Exact predictions score e1 0 in every bin, predictions two intervals off 100."""
+        import json
+
+        import cv2
+
+        from aramvs.data.cams import Camera, write_cam
+        from aramvs.data.pairs import write_pairs
+        from aramvs.data.pfm import write_pfm
+
+        h, w = 24, 32
+        K = _K(40.0, w, h)
+        scene = tmp_path / "cache" / "objects_s7_32x24_v2"
+        for d in ("images", "cams", "depths"):
+            (scene / d).mkdir(parents=True)
+        v, u = np.mgrid[0:h, 0:w]
+        depth = (3.0 + 0.05 * u + 0.02 * v).astype(np.float32)
+        for vid, tx in ((0, 0.0), (1, 0.3)):
+            cv2.imwrite(str(scene / "images" / f"{vid:08d}.png"), np.full((h, w, 3), 128, np.uint8))
+            write_cam(scene / "cams" / f"{vid:08d}_cam.txt", Camera(K, _E(tx), 2.0, 6.0))
+            write_pfm(scene / "depths" / f"{vid:08d}.pfm", depth)
+        write_pairs(scene / "pair.txt", {0: [(1, 1.0)], 1: [(0, 1.0)]})
+        from aramvs.eval.depth import percentile_interval
+
+        unit = float(percentile_interval(depth)[0])
+        for method, off in (("exact", 0.0), ("off", 2.0 * unit)):
+            d = tmp_path / "runs" / method / "objects_s7" / "depth" / "depth_est"
+            d.mkdir(parents=True)
+            for vid in (0, 1):
+                write_pfm(d / f"{vid:08d}.pfm", depth + off)
+        out = tmp_path / "table.json"
+        assert px.main([str(tmp_path / "cache"), str(tmp_path / "runs"), "--out", str(out)]) == 0
+        t = json.loads(out.read_text())
+        for fam in ("objects", "all"):
+            assert t[fam]["pixels"] == 2 * h * w
+            assert sum(t[fam]["share"]) == pytest.approx(100.0, abs=0.2)
+            assert t[fam]["e1_exact_all"] == 0.0 and t[fam]["e1_off_all"] == 100.0
+            assert all(x in (None, 100.0) for x in t[fam]["e1_off"])
