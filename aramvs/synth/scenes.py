@@ -17,6 +17,7 @@ from aramvs.synth.cameras import inside_cameras, intrinsics, ring_cameras
 from aramvs.synth.config import WORLD_FAMILIES, SynthConfig
 from aramvs.synth.render import Light
 from aramvs.synth.textures import Material, random_material, weak_material
+from aramvs.synth.world_common import ground_height
 
 
 @dataclass(frozen=True)
@@ -70,19 +71,7 @@ _bumps = S.bumps
 
 
 def _base_height(rng: np.random.Generator, size: float, relief: float) -> Callable:
-    n = 7
-    c = rng.uniform(-0.45, 0.45, (n, 2)) * size
-    w = rng.uniform(0.06, 0.18, n) * size
-    a = rng.uniform(-1.0, 1.0, n) * relief
-
-    def h(x, y):
-        x, y = np.asarray(x, float), np.asarray(y, float)
-        out = np.zeros(np.broadcast(x, y).shape)
-        for i in range(n):
-            out = out + a[i] * np.exp(-((x - c[i, 0]) ** 2 + (y - c[i, 1]) ** 2) / (2 * w[i] ** 2))
-        return out
-
-    return h
+    return ground_height(rng, size, relief, count=7, width=(0.06, 0.18))
 
 
 def _primitive(kind: str, r: float, tess: int, rng: np.random.Generator) -> M.TriMesh:

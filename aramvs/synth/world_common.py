@@ -41,10 +41,13 @@ def free_spot(rng, placed, radius, sample, overlap: float, tries: int = 60):
     return None
 
 
-def ground_height(rng: np.random.Generator, size: float, relief: float):
-    n = 6
+def ground_height(rng: np.random.Generator, size: float, relief: float, *, count: int = 6,
+                  width: tuple[float, float] = (0.08, 0.25)):
+    """Height function h(x, y) of a rolling ground: ``count`` Gaussian bumps of height up to
+    ``relief`` and widths ``width`` (fractions of ``size``) over a ``size``-wide square."""
+    n = count
     c = rng.uniform(-0.45, 0.45, (n, 2)) * size
-    w = rng.uniform(0.08, 0.25, n) * size
+    w = rng.uniform(*width, n) * size
     a = rng.uniform(-1.0, 1.0, n) * relief
 
     def h(x, y):
