@@ -31,31 +31,32 @@ ROOT = Path(__file__).resolve().parents[1]
 BINS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, np.inf)
 
 
-def parallax_per_interval(K_ref, E_ref, depth, unit, sources, hw) -> np.ndarray:
+def parallax_per_interval(K_ref, E_ref, depth, unit, sources) -> np.ndarray:
     """[H, W] largest image motion (px) over ``sources`` [(K, E)] of a depth step of ``unit``.
 
+    ``depth`` [H, W] is the reference view's z-depth (K, E: intrinsics, world-to-camera).
     Pixels with no valid depth, or that land in no source image, get 0.
     """
-    H, W = hw
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-    rays = np.linalg.inv(K_ref) @ np.stack([u.ravel(), v.ravel(), np.ones(H * W)])  # [3, N]
-    d = depth.ravel().astype(np.float64)
-    ok = np.isfinite(d) & (d > 0)
-    d = np.where(ok, d, 1.0)
-    inv = np.linalg.inv(E_ref)
-    best = np.zeros(H * W)
-    for K, E in sources:
-        M = E @ inv  # reference camera -> source camera
-        pts = []
-        for dd in (d, d + unit):
-            X = M[:3, :3] @ (rays * dd) + M[:3, 3:4]
-            x = K @ X
-            pts.append((x[:2] / np.where(np.abs(x[2]) > 1e-12, x[2], 1e-12), X[2]))
-        (p0, z0), (p1, z1) = pts
-        inside = (z0 > 0) & (z1 > 0) & (p0[0] >= 0) & (p0[0] <= W - 1) & (p0[1] >= 0) & (p0[1] <= H - 1)
-        motion = np.where(inside, np.hypot(*(p1 - p0)), 0.0)
-        best = np.maximum(best, motion)
-    return np.where(ok, best, 0.0).reshape(H, W)
+    import torch
+
+    from aramvs.geometry import backproject, projection_matrix
+
+    f64 = torch.float64
+    d = torch.as_tensor(np.asarray(depth), dtype=f64)
+    H, W = d.shape
+    ok = torch.isfinite(d) & (d > 0)
+    d = torch.where(ok, d, torch.ones_like(d))
+    K, E = torch.as_tensor(K_ref, dtype=f64), torch.as_tensor(E_ref, dtype=f64)
+    X0, X1 = backproject(d, K, E), backproject(d + unit, K, E)  # [H, W, 3] world points
+    best = torch.zeros_like(d)
+    for Ks, Es in sources:
+        P = projection_matrix(torch.as_tensor(Ks, dtype=f64), torch.as_tensor(Es, dtype=f64))
+        x0, x1 = X0 @ P[:3, :3].T + P[:3, 3], X1 @ P[:3, :3].T + P[:3, 3]  # [H, W, 3]: u z, v z, z
+        z0, z1 = x0[..., 2], x1[..., 2]
+        p0, p1 = x0[..., :2] / x0[..., 2:].clamp_min(1e-12), x1[..., :2] / x1[..., 2:].clamp_min(1e-12)
+        inside = (z0 > 0) & (z1 > 0) & (p0[..., 0] >= 0) & (p0[..., 0] <= W - 1) & (p0[..., 1] >= 0) & (p0[..., 1] <= H - 1)
+        best = torch.maximum(best, torch.where(inside, (p1 - p0).norm(dim=-1), torch.zeros_like(d)))
+    return torch.where(ok, best, torch.zeros_like(d)).numpy()
 
 
 def main(argv=None) -> int:
@@ -100,7 +101,7 @@ def main(argv=None) -> int:
                 continue
             srcs = [scene.views[s].camera for s, _ in scene.pairs.get(vid, [])[: args.num_src]]
             par = parallax_per_interval(view.camera.K, view.camera.E, np.where(valid, gt, 0.0), unit,
-                                        [(c.K, c.E) for c in srcs], gt.shape)
+                                        [(c.K, c.E) for c in srcs])
             b = np.clip(np.digitize(par[valid], BINS) - 1, 0, nb - 1)
             fam["pixels"] += np.bincount(b, minlength=nb)
             for me, f in files.items():

@@ -34,7 +34,7 @@ class TestParallaxPerInterval:
         K, h, w = _K(), 48, 64
         depth = np.full((h, w), 5.0)
         b, unit = 0.2, 0.05
-        par = px.parallax_per_interval(K, _E(), depth, unit, [(K, _E(b))], (h, w))
+        par = px.parallax_per_interval(K, _E(), depth, unit, [(K, _E(b))])
         expect = 100.0 * b * (1 / 5.0 - 1 / 5.05)  # disparity f b / d before and after the step
         # the source sees the left part of the reference image shifted by f b / d = 4 px
         seen = np.arange(w) - 100.0 * b / 5.0 >= 0
@@ -46,15 +46,15 @@ class TestParallaxPerInterval:
         depth = np.full((h, w), 4.0)
         depth[0, 0] = np.nan
         depth[1, 1] = 0.0
-        near = px.parallax_per_interval(K, _E(), depth, 0.1, [(K, _E(-0.1))], (h, w))
-        both = px.parallax_per_interval(K, _E(), depth, 0.1, [(K, _E(-0.1)), (K, _E(-0.3))], (h, w))
+        near = px.parallax_per_interval(K, _E(), depth, 0.1, [(K, _E(-0.1))])
+        both = px.parallax_per_interval(K, _E(), depth, 0.1, [(K, _E(-0.1)), (K, _E(-0.3))])
         assert near[0, 0] == 0 and near[1, 1] == 0 and both[0, 0] == 0
         seen = both > 0
         assert (both[seen] >= near[seen] - 1e-12).all() and (both[10, 40] > 2.5 * near[10, 40])
 
     def test_no_source_motion_without_baseline(self, px):
         K, h, w = _K(), 48, 64
-        par = px.parallax_per_interval(K, _E(), np.full((h, w), 3.0), 0.1, [(K, _E())], (h, w))
+        par = px.parallax_per_interval(K, _E(), np.full((h, w), 3.0), 0.1, [(K, _E())])
         assert np.allclose(par, 0.0)
 
 
