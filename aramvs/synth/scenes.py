@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -70,10 +69,6 @@ class _Builder:
 _bumps = S.bumps
 
 
-def _base_height(rng: np.random.Generator, size: float, relief: float) -> Callable:
-    return ground_height(rng, size, relief, count=7, width=(0.06, 0.18))
-
-
 def _primitive(kind: str, r: float, tess: int, rng: np.random.Generator) -> M.TriMesh:
     """A primitive of size ~ r at the origin, randomly oriented (for placement on a floor)."""
     spin = M.rotation((0, 0, 1), rng.uniform(0, 2 * np.pi))
@@ -128,7 +123,7 @@ def _ring_rig(cfg: SynthConfig, rng: np.random.Generator) -> tuple:
 def _dtu_geometry(cfg: SynthConfig, rng: np.random.Generator, b: _Builder) -> None:
     tess = cfg.tessellation
     if cfg.base_relief > 0:
-        h = _base_height(rng, cfg.base_size, cfg.base_relief)
+        h = ground_height(rng, cfg.base_size, cfg.base_relief, count=7, width=(0.06, 0.18))
         cells = max(8, int(round(cfg.base_size / (cfg.feature_size / 3.0))))
         cells = min(cells, 256)
         base = M.heightfield(cfg.base_size, cfg.base_size, cells, cells, h)
