@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 BINS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, np.inf)
@@ -37,8 +38,6 @@ def parallax_per_interval(K_ref, E_ref, depth, unit, sources) -> np.ndarray:
     ``depth`` [H, W] is the reference view's z-depth (K, E: intrinsics, world-to-camera).
     Pixels with no valid depth, or that land in no source image, get 0.
     """
-    import torch
-
     from aramvs.geometry import backproject, projection_matrix
 
     f64 = torch.float64
@@ -70,13 +69,19 @@ def main(argv=None) -> int:
     from aramvs.data.images import read_depth, read_mask
     from aramvs.data.pfm import read_pfm
     from aramvs.data.scene import Scene
-    from aramvs.eval.depth import percentile_interval
+    from aramvs.eval.depth import DepthMetricsConfig, depth_error_sums, percentile_interval
+
+    metrics = DepthMetricsConfig()
+    n_col, e1_col = metrics.sum_names().index("n"), metrics.sum_names().index("gt_1")
 
     for what, d in (("scene cache", args.cache), ("method runs", args.runs)):
         if not d.is_dir():
             print(f"{what} {d}: not a folder (see --help)", file=sys.stderr)
             return 2
     methods = sorted(p.name for p in args.runs.iterdir() if p.is_dir())
+    if not methods:
+        print(f"method runs {args.runs}: no method folder (network/, planesweep/ ...)", file=sys.stderr)
+        return 2
     nb = len(BINS) - 1
     stats: dict[str, dict] = {}  # family -> {"pixels": [nb], method: [nb] error counts}
     for sd in sorted(p for p in args.cache.iterdir() if (p / "pair.txt").is_file()):
@@ -102,13 +107,14 @@ def main(argv=None) -> int:
             srcs = [scene.views[s].camera for s, _ in scene.pairs.get(vid, [])[: args.num_src]]
             par = parallax_per_interval(view.camera.K, view.camera.E, np.where(valid, gt, 0.0), unit,
                                         [(c.K, c.E) for c in srcs])
-            b = np.clip(np.digitize(par[valid], BINS) - 1, 0, nb - 1)
-            fam["pixels"] += np.bincount(b, minlength=nb)
-            for me, f in files.items():
-                pred = read_pfm(f)
-                err = np.abs(pred[valid] - gt[valid])
-                bad = ~(np.isfinite(err) & (err <= unit))
-                fam[me] += np.bincount(b, weights=bad.astype(np.float64), minlength=nb)
+            b = np.clip(np.digitize(par, BINS) - 1, 0, nb - 1)
+            in_bin = torch.from_numpy(valid[None] & (b[None] == np.arange(nb)[:, None, None]))  # [nb, H, W]
+            g = torch.from_numpy(gt).expand(nb, *gt.shape)
+            for me, f in files.items():  # the evaluation table's e1, one bin a "view"
+                sums = depth_error_sums(torch.from_numpy(read_pfm(f)).expand(nb, *gt.shape), g, mask=in_bin,
+                                        depth_interval=unit, config=metrics)
+                fam[me] += sums[:, e1_col].numpy()
+            fam["pixels"] += sums[:, n_col].numpy()
     if not stats:
         print(f"no scene of {args.cache} has predictions of every method under {args.runs}", file=sys.stderr)
         return 2

@@ -64,6 +64,8 @@ class TestMain:
         assert "scene cache" in capsys.readouterr().err
         assert px.main([str(tmp_path), str(tmp_path / "noruns")]) == 2
         assert "method runs" in capsys.readouterr().err
+        assert px.main([str(tmp_path), str(tmp_path)]) == 2  # a folder without method runs
+        assert "no method folder" in capsys.readouterr().err
 
     def test_no_matching_scene(self, px, tmp_path, capsys):
         (tmp_path / "cache").mkdir()
