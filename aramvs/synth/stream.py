@@ -89,10 +89,19 @@ class StreamConfig:
                 raise ConfigError(f"stream {name} must be an integer >= {lo}, got {v!r}")
         if self.num_src >= self.views:
             raise ConfigError(f"stream num_src ({self.num_src}) must be below views ({self.views})")
+        if self.src_pool < self.num_src:
+            raise ConfigError(f"stream src_pool ({self.src_pool}) must be at least num_src ({self.num_src}): "
+                              f"the sources are drawn from the best src_pool")
         if not 0 <= self.margin[0] <= self.margin[1] or not 0 <= self.wide_prob <= 1 or self.wide_margin < 0:
             raise ConfigError("stream margin must be (min, max) >= 0, wide_prob in [0, 1], wide_margin >= 0")
         if self.split not in ("train", "val"):
             raise ConfigError(f"stream split must be 'train' or 'val', got {self.split!r}")
+
+
+def default_src_pool(num_src: int) -> int:
+    """The ``src_pool`` of a stream with ``num_src`` sources: the default 5, or ``num_src``
+    itself when more sources are asked (a sample needs that many candidates)."""
+    return max(StreamConfig.src_pool, num_src)
 
 
 def scene_seed(cfg: StreamConfig, k: int) -> int:

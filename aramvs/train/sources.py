@@ -81,11 +81,12 @@ class StreamSource:
     """
 
     def __init__(self, cfg: TrainConfig, info, state: dict | None = None):
-        from aramvs.synth.stream import StreamConfig, SynthStream
+        from aramvs.synth.stream import StreamConfig, SynthStream, default_src_pool
 
         self.cfg, self.info = cfg, info
         self.stream_config = StreamConfig(families=tuple(cfg.synth), size=tuple(cfg.synth_size), views=cfg.synth_views,
                                           pool=cfg.synth_pool, uses_per_scene=cfg.synth_uses, num_src=cfg.num_src,
+                                          src_pool=default_src_pool(cfg.num_src),
                                           seed=cfg.seed * 1009 + info.rank, workers=cfg.synth_workers)
         self.stream = SynthStream(self.stream_config, info.device, state=state)
 

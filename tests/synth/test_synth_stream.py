@@ -7,7 +7,7 @@ import torch
 
 from aramvs.errors import ConfigError
 from aramvs.synth.splits import SPLITS
-from aramvs.synth.stream import StreamConfig, SynthStream, scene_config, scene_seed
+from aramvs.synth.stream import StreamConfig, SynthStream, default_src_pool, scene_config, scene_seed
 
 SMALL = dict(size=(64, 64), views=4, pool=2, uses_per_scene=2, supersample=1, src_pool=3)
 
@@ -60,6 +60,17 @@ class TestStream:
             StreamConfig(families=("dtu_ring",))
         with pytest.raises(ConfigError, match="num_src"):
             StreamConfig(views=3, num_src=3)
+        with pytest.raises(ConfigError, match=r"src_pool \(5\) must be at least num_src \(6\)"):
+            StreamConfig(num_src=6)
+
+    def test_more_sources_than_the_default_pool(self):
+        """num_src above the default src_pool of 5 (e.g. `aramvs adapt --adapt-num-src 6
+        --synth-ratio 0.25`) widens the pool instead of leaving no usable reference."""
+        assert default_src_pool(2) == 5 and default_src_pool(6) == 6
+        cfg = StreamConfig(families=("objects",), size=(64, 64), views=8, pool=1, uses_per_scene=4, supersample=1,
+                           num_src=6, src_pool=default_src_pool(6))
+        b = SynthStream(cfg).batch(2)
+        assert b["images"].shape == (2, 7, 3, 64, 64)
 
 
 class TestDepthPairScores:
