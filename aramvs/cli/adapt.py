@@ -24,7 +24,9 @@ from aramvs.cli._common import add_backend
 def add_adapt_arguments(g, *, steps_flag: str = "--steps") -> None:
     """Adaptation settings shared with 'aramvs reconstruct --adapt'."""
     g.add_argument("--adapt-lr", type=float, default=1e-4, help="learning rate (constant, Adam; default 1e-4)")
-    g.add_argument("--adapt-num-src", type=int, default=2, help="source views per reference while adapting (default 2)")
+    g.add_argument("--adapt-num-src", type=int, default=4,
+                   help="source views per reference while adapting (default 4, as inference; fewer where the "
+                        "scene's pair.txt lists fewer)")
     g.add_argument("--smoothness-weight", type=float, default=1e-3,
                    help="weight of the edge-aware depth smoothness (default 1e-3)")
     g.add_argument("--synth-ratio", type=float, default=0.0,

@@ -38,7 +38,9 @@ class AdaptConfig:
         steps: optimizer steps in total (>= 1); a rerun with more steps continues.
         lr: constant learning rate of ``optimizer``.
         optimizer: "adam" (default), "rmsprop" or "sgd".
-        num_src: source views per reference (best of pair.txt).
+        num_src: source views per reference (best of pair.txt; default 4, as inference uses).
+            A scene whose pair.txt lists fewer for every view adapts with as many as its
+            best-listed view has (with a warning).
         max_size: resize images so the longer side is at most this (None: native).
         batch_size: references per step.
         freeze_bn: keep BatchNorm statistics frozen (small batches of one scene).
@@ -53,7 +55,7 @@ class AdaptConfig:
     steps: int = 200
     lr: float = 1e-4
     optimizer: str = "adam"
-    num_src: int = 2
+    num_src: int = 4
     max_size: int | None = None
     batch_size: int = 1
     freeze_bn: bool = True
@@ -89,16 +91,18 @@ class AdaptConfig:
             progress=False, log_name=ADAPT_LOG)
 
 
-def _check_paths(scene_dir: Path, out: Path) -> None:
+def _check_paths(scene_dir: Path, out: Path) -> int:
+    """Checks the scene and the output folder; returns the most sources any view has."""
     from aramvs.data.scene import Scene
 
-    Scene.load(scene_dir)  # cameras, images and pairs must be readable (errors name the file)
+    scene = Scene.load(scene_dir)  # cameras, images and pairs must be readable (errors name the file)
     s, o = scene_dir.resolve(), out.resolve()
     if o == s or s in o.parents:
         raise ConfigError(f"adapt: --out {out} lies inside the scene {scene_dir}; choose a folder outside it "
                           f"(the scene is never written to)")
     if o.exists() and not o.is_dir():
         raise ConfigError(f"adapt: --out {out} exists and is not a folder")
+    return max((len(scene.sources(ref)) for ref in scene.references), default=0)
 
 
 def _resume_state(out: Path, scene_dir: Path) -> dict | None:
@@ -153,8 +157,15 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
     from aramvs.train import train
 
     scene_dir, out = Path(scene_dir), Path(out_dir)
-    _check_paths(scene_dir, out)
+    most = _check_paths(scene_dir, out)
     state = _resume_state(out, scene_dir)
+    if state is None and 0 < most < config.num_src:
+        import warnings
+        from dataclasses import replace
+
+        warnings.warn(f"adapt: {scene_dir / 'pair.txt'} lists at most {most} usable source view(s) per view; "
+                      f"adapting with {most} instead of --adapt-num-src {config.num_src}", stacklevel=2)
+        config = replace(config, num_src=most)
     start = int(state["step"]) if state is not None else 0
     cfg = config.train_config(scene_dir, out, device=device)
     if state is not None:

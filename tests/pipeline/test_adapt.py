@@ -172,6 +172,28 @@ class TestAdaptation:
         assert json.loads((out / "summary.json").read_text())["adapt"]["seconds_per_step"] is None
 
 
+class TestFewSources:
+    def test_scene_listing_fewer_sources_than_the_default(self, scenes, tiny_ckpt, tmp_path, one_torch_thread):
+        """A scene whose pair.txt gives every view 2 sources adapts with 2 (default 4), says so,
+        and records what it used; the scene itself is not touched."""
+        from aramvs.data.pairs import read_pairs, write_pairs
+        from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
+
+        few = tmp_path / "few"
+        shutil.copytree(scenes[1], few)
+        write_pairs(few / "pair.txt", {ref: srcs[:2] for ref, srcs in read_pairs(few / "pair.txt").items()})
+        before = (few / "pair.txt").read_bytes()
+        assert AdaptConfig().num_src == 4
+        with pytest.warns(UserWarning, match=r"at most 2 usable source view\(s\) per view; adapting with 2 instead "
+                                             r"of --adapt-num-src 4"):
+            res = adapt_scene(few, tmp_path / "a", AdaptConfig(steps=1), init_checkpoint=tiny_ckpt, device="cpu",
+                              progress=False)
+        assert res["steps"] == 1
+        assert json.loads((tmp_path / "a" / "adapt.json").read_text())["config"]["num_src"] == 2
+        assert load_checkpoint(tmp_path / "a" / "ckpt" / "last.pt")["train_config"]["num_src"] == 2
+        assert (few / "pair.txt").read_bytes() == before
+
+
 class TestErrors:
     def _err(self, capsys, argv) -> str:
         assert cli(argv) == 2
