@@ -73,6 +73,25 @@ class FileSource:
         pass
 
 
+def stream_config(cfg: TrainConfig, *, seed: int = 0):
+    """The :class:`aramvs.synth.stream.StreamConfig` of a run's synthetic settings.
+
+    The one place a :class:`TrainConfig` becomes a stream config, for the training stream
+    (:class:`StreamSource`) and the validation items (:class:`aramvs.train.validate.Validator`)
+    alike, so the two cannot drift apart.
+
+    Args:
+        cfg: the run's settings (``synth``, ``synth_size``, ``synth_views``, ``synth_pool``,
+            ``synth_uses``, ``num_src``, ``synth_workers``).
+        seed: the stream's seed (the training stream: run seed and rank).
+    """
+    from aramvs.synth.stream import StreamConfig, default_src_pool
+
+    return StreamConfig(families=tuple(cfg.synth), size=tuple(cfg.synth_size), views=cfg.synth_views,
+                        pool=cfg.synth_pool, uses_per_scene=cfg.synth_uses, num_src=cfg.num_src,
+                        src_pool=default_src_pool(cfg.num_src), seed=seed, workers=cfg.synth_workers)
+
+
 class StreamSource:
     """Synthetic scenes rendered on the training device (:class:`aramvs.synth.stream.SynthStream`).
 
@@ -81,13 +100,10 @@ class StreamSource:
     """
 
     def __init__(self, cfg: TrainConfig, info, state: dict | None = None):
-        from aramvs.synth.stream import StreamConfig, SynthStream, default_src_pool
+        from aramvs.synth.stream import SynthStream
 
         self.cfg, self.info = cfg, info
-        self.stream_config = StreamConfig(families=tuple(cfg.synth), size=tuple(cfg.synth_size), views=cfg.synth_views,
-                                          pool=cfg.synth_pool, uses_per_scene=cfg.synth_uses, num_src=cfg.num_src,
-                                          src_pool=default_src_pool(cfg.num_src),
-                                          seed=cfg.seed * 1009 + info.rank, workers=cfg.synth_workers)
+        self.stream_config = stream_config(cfg, seed=cfg.seed * 1009 + info.rank)
         self.stream = SynthStream(self.stream_config, info.device, state=state)
 
     def micro_batches(self, epoch: int, start: int) -> int:

@@ -20,11 +20,10 @@ class Validator:
     """Evaluates a model on the run's fixed validation items."""
 
     def __init__(self, cfg: TrainConfig, device: torch.device, *, amp: bool):
-        from aramvs.synth.stream import StreamConfig, default_src_pool, validation_stream
+        from aramvs.synth.stream import validation_stream
+        from aramvs.train.sources import stream_config
 
-        train = StreamConfig(families=tuple(cfg.synth), size=tuple(cfg.synth_size), views=cfg.synth_views,
-                             num_src=cfg.num_src, src_pool=default_src_pool(cfg.num_src))
-        stream = validation_stream(train, cfg.val_scenes, device)
+        stream = validation_stream(stream_config(cfg), cfg.val_scenes, device)
         self.items = stream.fixed_items(cfg.val_refs)
         stream.close()
         self.amp = amp

@@ -1,0 +1,68 @@
+"""stream_config: the one TrainConfig -> StreamConfig mapping, shared by the training stream
+and the validation items (Validator)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from aramvs.errors import ConfigError
+from aramvs.synth.splits import SPLITS
+from aramvs.train.config import TrainConfig
+from aramvs.train.sources import stream_config
+from aramvs.train.validate import Validator
+
+SYNTH = dict(data=(), out_dir="o", synth=("objects", "weak"), synth_size=(64, 64), synth_views=5, synth_pool=2,
+             synth_uses=3, synth_workers=0, val_scenes=1, val_refs=1, device="cpu")
+
+
+class TestStreamConfig:
+    def test_fields_come_from_the_run(self):
+        cfg = TrainConfig(num_src=2, seed=4, **SYNTH)
+        s = stream_config(cfg, seed=17)
+        assert s.families == ("objects", "weak") and s.size == (64, 64) and s.views == 5
+        assert s.pool == 2 and s.uses_per_scene == 3 and s.num_src == 2 and s.seed == 17 and s.workers == 0
+        assert s.split == "train" and s.src_pool == 5
+
+    def test_pool_widens_with_many_sources(self):
+        cfg = TrainConfig(num_src=6, **{**SYNTH, "synth_views": 8})
+        assert stream_config(cfg).src_pool == 6
+
+    def test_bad_run_settings_are_named(self):
+        with pytest.raises(ConfigError, match="synth-size"):
+            stream_config(TrainConfig(**{**SYNTH, "synth_size": (60, 64)}))
+
+
+class TestValidator:
+    def test_items_follow_the_run_settings(self):
+        cfg = TrainConfig(num_src=2, **SYNTH)
+        v = Validator(cfg, torch.device("cpu"), amp=False)
+        assert len(v.items) >= 1
+        for it in v.items:
+            assert it["images"].shape == (3, 3, 64, 64)  # 1 reference + num_src sources
+            family, seed = it["scene"].rsplit("_s", 1)
+            assert family in cfg.synth and int(seed) in SPLITS["val"]
+
+    def test_same_items_whatever_the_training_seed(self):
+        a = Validator(TrainConfig(seed=1, **SYNTH), torch.device("cpu"), amp=False).items
+        b = Validator(TrainConfig(seed=9, **{**SYNTH, "synth_uses": 7}), torch.device("cpu"), amp=False).items
+        assert [x["scene"] for x in a] == [y["scene"] for y in b]
+        assert all(torch.equal(x["images"], y["images"]) for x, y in zip(a, b))
+
+    def test_run_reports_metrics_per_family(self):
+        from aramvs.model import ARAIMVSNet, ModelConfig
+
+        torch.manual_seed(0)
+        cfg = TrainConfig(num_src=2, **SYNTH)
+        v = Validator(cfg, torch.device("cpu"), amp=False)
+        model = ARAIMVSNet(ModelConfig(num_planes=(16, 8, 4, 4), feature_channels=(16, 8, 8, 4),
+                                       unet_base_channels=4, scn_channels=(8, 4, 4), scn_pool_size=(4, 5),
+                                       scn_hidden=8))
+        model.train()
+        out = v.run(model)
+        assert model.training  # restored after evaluation
+        assert "all" in out and set(out) - {"all"} <= set(cfg.synth)
+        for key in ("e1", "e3", "epe"):
+            assert math.isfinite(out["all"][key]) and out["all"][key] >= 0
+        assert out["all"]["e3"] <= out["all"]["e1"]
