@@ -91,8 +91,8 @@ class AdaptConfig:
             progress=False, log_name=ADAPT_LOG)
 
 
-def _check_paths(scene_dir: Path, out: Path) -> int:
-    """Checks the scene and the output folder; returns the most sources any view has."""
+def _check_paths(scene_dir: Path, out: Path):
+    """Checks the scene and the output folder; returns the loaded scene."""
     from aramvs.data.scene import Scene
 
     scene = Scene.load(scene_dir)  # cameras, images and pairs must be readable (errors name the file)
@@ -102,6 +102,11 @@ def _check_paths(scene_dir: Path, out: Path) -> int:
                           f"(the scene is never written to)")
     if o.exists() and not o.is_dir():
         raise ConfigError(f"adapt: --out {out} exists and is not a folder")
+    return scene
+
+
+def _most_sources(scene) -> int:
+    """The most source views any reference view of ``scene`` has (0 without pairs)."""
     return max((len(scene.sources(ref)) for ref in scene.references), default=0)
 
 
@@ -157,7 +162,7 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
     from aramvs.train import train
 
     scene_dir, out = Path(scene_dir), Path(out_dir)
-    most = _check_paths(scene_dir, out)
+    most = _most_sources(_check_paths(scene_dir, out))
     state = _resume_state(out, scene_dir)
     if state is None and 0 < most < config.num_src:
         import warnings
@@ -188,6 +193,8 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
         out.mkdir(parents=True, exist_ok=True)
         write_text_atomic(out / "adapt.json", json.dumps({"scene": str(scene_dir), "init_checkpoint":
                                                           str(init_checkpoint), "config": asdict(config)}, indent=1))
+    if state is not None and start < config.steps:
+        _record_steps(out / "adapt.json", config.steps)
     t0 = time.perf_counter()
     ran = 0
     if start < config.steps:
@@ -226,6 +233,21 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
             "first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None,
             "seconds": seconds,
             "seconds_per_step": seconds / ran if ran else None, "log": str(out / ADAPT_LOG), "plot": str(plot)}
+
+
+def _record_steps(path: Path, steps: int) -> None:
+    """A resumed adaptation asked for more steps: ``adapt.json`` says so (its other settings are
+    the stored ones the run continues with). Left alone when unreadable."""
+    from aramvs.fsutil import write_text_atomic
+
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if record["config"]["steps"] >= steps:
+            return
+        record["config"]["steps"] = steps
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    write_text_atomic(path, json.dumps(record, indent=1))
 
 
 def _log_records(path: Path) -> list[dict]:

@@ -157,6 +157,7 @@ class TestAdaptation:
         more = AdaptConfig(steps=6, ckpt_every=2)
         assert adapt_scene(nd, tmp_path / "b", more, init_checkpoint=tiny_ckpt, device="cpu",
                            progress=False)["steps"] == 6
+        assert json.loads((tmp_path / "b" / "adapt.json").read_text())["config"]["steps"] == 6
 
     def test_reconstruct_with_adapt(self, scenes, tiny_ckpt, tmp_path, one_torch_thread):
         gt, _ = scenes
