@@ -9,7 +9,7 @@ OUT/adapt.json. Interrupted (Ctrl-C)? Run the same command again: it continues f
 OUT/ckpt/last.pt with the stored settings; a larger --steps trains on.
 
 Examples:
-  aramvs adapt ../shared/data/dtu_scan24_640x512 --out out/adapt24 --steps 200
+  aramvs adapt ../shared/data/dtu_scan24_640x512 --out out/adapt24 --steps 100
   aramvs adapt my_scene --out out/mine --steps 500 --max-size 640 --synth-ratio 0.25
   aramvs infer my_scene --checkpoint out/mine/adapted.pt --out out/mine_depth
 """

@@ -15,7 +15,7 @@ Examples:
   aramvs reconstruct data/synth3 --out out/synth3
   aramvs reconstruct ../shared/data/dtu_scan24_640x512 --out out/scan24 --num-src 4
   aramvs reconstruct --images my_photos/ --out out/mine --max-size 640
-  aramvs reconstruct my_scene --out out/mine_adapted --adapt 200
+  aramvs reconstruct my_scene --out out/mine_adapted --adapt 100
 """
 from __future__ import annotations
 

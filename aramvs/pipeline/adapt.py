@@ -35,7 +35,9 @@ class AdaptConfig:
     """Settings of an adaptation.
 
     Attributes:
-        steps: optimizer steps in total (>= 1); a rerun with more steps continues.
+        steps: optimizer steps in total (>= 1); a rerun with more steps continues. 100 by
+            default: on DTU scan 24 the coverage gain is reached by about 60 steps, holds to
+            100 and falls by 200 (training/LOG.md, 2026-12-21).
         lr: constant learning rate of ``optimizer``.
         optimizer: "adam" (default), "rmsprop" or "sgd".
         num_src: source views per reference (best of pair.txt; default 4, as inference uses).
@@ -52,7 +54,7 @@ class AdaptConfig:
         seed: seeds the order of the views.
     """
 
-    steps: int = 200
+    steps: int = 100
     lr: float = 1e-4
     optimizer: str = "adam"
     num_src: int = 4
