@@ -166,12 +166,13 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
     scene_dir, out = Path(scene_dir), Path(out_dir)
     most = _most_sources(_check_paths(scene_dir, out))
     state = _resume_state(out, scene_dir)
-    if state is None and 0 < most < config.num_src:
+    if 0 < most < config.num_src:
         import warnings
         from dataclasses import replace
 
-        warnings.warn(f"adapt: {scene_dir / 'pair.txt'} lists at most {most} usable source view(s) per view; "
-                      f"adapting with {most} instead of --adapt-num-src {config.num_src}", stacklevel=2)
+        if state is None:
+            warnings.warn(f"adapt: {scene_dir / 'pair.txt'} lists at most {most} usable source view(s) per view; "
+                          f"adapting with {most} instead of --adapt-num-src {config.num_src}", stacklevel=2)
         config = replace(config, num_src=most)
     start = int(state["step"]) if state is not None else 0
     cfg = config.train_config(scene_dir, out, device=device)
@@ -180,7 +181,14 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
 
         stored = dict(state["train_config"], max_steps=max(config.steps, start), device=device, progress=False,
                       out_dir=str(out))
-        cfg = TrainConfig.from_dict(stored)
+        asked, cfg = cfg, TrainConfig.from_dict(stored)
+        ignored = _ignored_settings(asked, cfg)
+        if ignored:
+            import warnings
+
+            warnings.warn(f"adapt: {out} continues an adaptation with its stored settings; this run's "
+                          f"{', '.join(ignored)} are not used (choose another --out to adapt with them)",
+                          stacklevel=2)
         mcfg = ModelConfig.from_dict(state["model_config"])
     else:
         init = load_checkpoint(init_checkpoint)
@@ -235,6 +243,19 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
             "first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None,
             "seconds": seconds,
             "seconds_per_step": seconds / ran if ran else None, "log": str(out / ADAPT_LOG), "plot": str(plot)}
+
+
+#: TrainConfig fields a resumed adaptation takes from the call, not from the stored state.
+_PER_CALL = ("max_steps", "device", "progress", "out_dir")
+
+
+def _ignored_settings(asked, stored) -> list[str]:
+    """"name value (stored value)" of each setting of ``asked`` (the TrainConfig this call would
+    adapt with) that differs from ``stored`` (the resumed run's)."""
+    from dataclasses import fields
+
+    return [f"{f.name} {getattr(asked, f.name)!r} (stored {getattr(stored, f.name)!r})" for f in fields(asked)
+            if f.name not in _PER_CALL and getattr(asked, f.name) != getattr(stored, f.name)]
 
 
 def _record_steps(path: Path, steps: int) -> None:

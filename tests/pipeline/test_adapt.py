@@ -195,6 +195,28 @@ class TestFewSources:
         assert (few / "pair.txt").read_bytes() == before
 
 
+class TestRerun:
+    def test_changed_settings_of_a_rerun_are_named(self, scenes, tiny_ckpt, tmp_path, one_torch_thread):
+        """A rerun continues with the stored settings: more steps are taken, other changes are
+        named in a warning, an unchanged rerun warns of nothing."""
+        import warnings
+
+        from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
+
+        _, nd = scenes
+        adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=1), init_checkpoint=tiny_ckpt, device="cpu",
+                    progress=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=2), init_checkpoint=tiny_ckpt, device="cpu",
+                               progress=False)["steps"] == 2
+        with pytest.warns(UserWarning, match=r"stored settings; this run's lr 0\.0002 \(stored 0\.0001\) are not used"):
+            res = adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=3, lr=2e-4), init_checkpoint=tiny_ckpt,
+                              device="cpu", progress=False)
+        assert res["steps"] == 3
+        assert load_checkpoint(tmp_path / "a" / "ckpt" / "last.pt")["train_config"]["lr"] == 1e-4
+
+
 class TestErrors:
     def _err(self, capsys, argv) -> str:
         assert cli(argv) == 2
