@@ -20,6 +20,7 @@ Layout of the output folder (nothing else is written; the scene is only read):
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,6 +92,10 @@ class AdaptConfig:
             epochs=_EPOCHS, max_steps=self.steps, optimizer=self.optimizer, lr=self.lr, lr_gamma=1.0,
             seed=self.seed, log_every=1, image_every=10 ** 9, ckpt_every=self.ckpt_every, device=device,
             progress=False, log_name=ADAPT_LOG)
+
+
+#: TrainConfig fields a resumed adaptation takes from the call, not from the stored state.
+_PER_CALL = ("max_steps", "device", "progress", "out_dir")
 
 
 def _check_paths(scene_dir: Path, out: Path):
@@ -167,7 +172,6 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
     most = _most_sources(_check_paths(scene_dir, out))
     state = _resume_state(out, scene_dir)
     if 0 < most < config.num_src:
-        import warnings
         from dataclasses import replace
 
         if state is None:
@@ -179,13 +183,12 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
     if state is not None:
         from aramvs.train import TrainConfig
 
-        stored = dict(state["train_config"], max_steps=max(config.steps, start), device=device, progress=False,
-                      out_dir=str(out))
-        asked, cfg = cfg, TrainConfig.from_dict(stored)
+        asked = cfg
+        stored = dict(state["train_config"], **{k: getattr(asked, k) for k in _PER_CALL})
+        stored["max_steps"] = max(config.steps, start)
+        cfg = TrainConfig.from_dict(stored)
         ignored = _ignored_settings(asked, cfg)
         if ignored:
-            import warnings
-
             warnings.warn(f"adapt: {out} continues an adaptation with its stored settings; this run's "
                           f"{', '.join(ignored)} are not used (choose another --out to adapt with them)",
                           stacklevel=2)
@@ -243,10 +246,6 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
             "first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None,
             "seconds": seconds,
             "seconds_per_step": seconds / ran if ran else None, "log": str(out / ADAPT_LOG), "plot": str(plot)}
-
-
-#: TrainConfig fields a resumed adaptation takes from the call, not from the stored state.
-_PER_CALL = ("max_steps", "device", "progress", "out_dir")
 
 
 def _ignored_settings(asked, stored) -> list[str]:
