@@ -29,7 +29,8 @@ class TestStreamConfig:
         cfg = TrainConfig(num_src=6, **{**SYNTH, "synth_views": 8})
         assert stream_config(cfg).src_pool == 6
 
-    def test_bad_run_settings_are_named(self):
+    def test_bad_size_is_refused_before_a_stream_config_is_built(self):
+        """TrainConfig itself refuses a stream size that is no multiple of 64, in the flag's name."""
         with pytest.raises(ConfigError, match="synth-size"):
             stream_config(TrainConfig(**{**SYNTH, "synth_size": (60, 64)}))
 
