@@ -152,6 +152,10 @@ class TrainConfig:
             w, h = self.synth_size
             if w % 64 or h % 64 or w < 64 or h < 64:
                 raise ConfigError(f"train: --synth-size must be multiples of 64, got {w}x{h}")
+            if self.num_src >= self.synth_views:
+                raise ConfigError(f"train: --num-src ({self.num_src}) must be below --synth-views "
+                                  f"({self.synth_views}): a streamed scene needs a reference view and "
+                                  f"num_src sources")
         if self.val_every and not self.synth:
             raise ConfigError("train: --val-every validates on streamed synthetic scenes and needs --synth")
         if not 0.0 < self.rmsprop_alpha < 1.0:

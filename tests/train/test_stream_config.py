@@ -34,6 +34,16 @@ class TestStreamConfig:
         with pytest.raises(ConfigError, match="synth-size"):
             stream_config(TrainConfig(**{**SYNTH, "synth_size": (60, 64)}))
 
+    @pytest.mark.parametrize("num_src", [5, 6])
+    def test_too_many_sources_are_refused_in_the_flags_names(self, num_src):
+        """num_src >= synth_views: refused by TrainConfig, naming --num-src and --synth-views."""
+        with pytest.raises(ConfigError, match=r"--num-src \(%d\) must be below --synth-views \(5\)" % num_src):
+            TrainConfig(num_src=num_src, **SYNTH)
+
+    def test_sources_need_no_stream_without_synth(self):
+        """Without --synth the stream's view count does not limit the sources."""
+        TrainConfig(num_src=12, **{**SYNTH, "synth": (), "data": ("scenes:d",)})
+
 
 class TestValidator:
     def test_items_follow_the_run_settings(self):
