@@ -226,6 +226,12 @@ class TestErrors:
         msg = self._err(capsys, ["adapt", str(scenes[1]), "--out", str(tmp_path / "o"), "--steps", "0"])
         assert "--steps must be an integer >= 1" in msg and not (tmp_path / "o").exists()
 
+    def test_more_sources_than_the_synthetic_scenes_have(self, scenes, tmp_path, capsys):
+        msg = self._err(capsys, ["adapt", str(scenes[1]), "--out", str(tmp_path / "o"), "--steps", "2",
+                                 "--synth-ratio", "0.5", "--adapt-num-src", "12"])
+        assert "--adapt-num-src 12 with --synth-ratio 0.5" in msg and "at most 11 sources" in msg
+        assert "Traceback" not in msg and not (tmp_path / "o").exists()
+
     def test_scene_without_cameras(self, scenes, tmp_path, capsys):
         bare = tmp_path / "bare"
         shutil.copytree(scenes[1] / "images", bare / "images")
