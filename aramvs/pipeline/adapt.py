@@ -78,14 +78,6 @@ class AdaptConfig:
             raise ConfigError(f"adapt: --adapt-lr must be positive, got {self.lr}")
         if isinstance(self.num_src, bool) or not isinstance(self.num_src, int) or self.num_src < 1:
             raise ConfigError(f"adapt: --adapt-num-src must be an integer >= 1, got {self.num_src!r}")
-        if self.synth_ratio > 0:
-            from aramvs.train import TrainConfig
-
-            views = TrainConfig.synth_views  # the synthetic batches' scenes have this many views
-            if self.num_src >= views:
-                raise ConfigError(f"adapt: --adapt-num-src {self.num_src} with --synth-ratio {self.synth_ratio}: "
-                                  f"the synthetic batches' scenes have {views} views, so at most {views - 1} "
-                                  f"sources")
 
     def train_config(self, scene_dir: Path, out_dir: Path, *, device: str):
         """The :class:`~aramvs.train.TrainConfig` of this adaptation."""
@@ -93,6 +85,11 @@ class AdaptConfig:
         from aramvs.train import TrainConfig
 
         synth = tuple(self.synth) or (tuple(WORLD_FAMILIES) if self.synth_ratio > 0 else ())
+        views = TrainConfig.synth_views  # the synthetic batches' scenes: TrainConfig's default view count
+        if synth and self.num_src >= views:
+            raise ConfigError(f"adapt: --adapt-num-src {self.num_src} with --synth-ratio {self.synth_ratio}: "
+                              f"the synthetic batches' scenes have {views} views, so at most {views - 1} "
+                              f"sources")
         return TrainConfig(
             data=(str(scene_dir),), out_dir=str(out_dir), self_supervised=True, synth_ratio=self.synth_ratio,
             synth=synth, synth_size=tuple(self.synth_size), smoothness_weight=self.smoothness_weight,

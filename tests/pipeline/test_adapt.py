@@ -11,6 +11,7 @@ import torch
 
 from aramvs.checkpoint import load_checkpoint, save_checkpoint
 from aramvs.cli.main import main as cli
+from aramvs.errors import ConfigError
 
 
 def _scene_pair(root: Path, config) -> tuple[Path, Path]:
@@ -217,6 +218,19 @@ class TestRerun:
         assert load_checkpoint(tmp_path / "a" / "ckpt" / "last.pt")["train_config"]["lr"] == 1e-4
 
 
+class TestTrainConfig:
+    def test_more_sources_than_the_synthetic_scenes_have(self, tmp_path):
+        """The sources a reference adapts with (after a scene listing fewer has lowered them) must
+        fit the synthetic batches' 12-view scenes; refused in adapt's flags, not train's."""
+        from aramvs.pipeline.adapt import AdaptConfig
+
+        with pytest.raises(ConfigError, match=r"--adapt-num-src 12 with --synth-ratio 0\.5: .* at most 11 sources"):
+            AdaptConfig(num_src=12, synth_ratio=0.5).train_config(tmp_path / "s", tmp_path / "o", device="cpu")
+        assert AdaptConfig(num_src=11, synth_ratio=0.5).train_config(tmp_path / "s", tmp_path / "o",
+                                                                     device="cpu").num_src == 11
+        assert AdaptConfig(num_src=12).train_config(tmp_path / "s", tmp_path / "o", device="cpu").num_src == 12
+
+
 class TestErrors:
     def _err(self, capsys, argv) -> str:
         assert cli(argv) == 2
@@ -225,12 +239,6 @@ class TestErrors:
     def test_steps_zero(self, scenes, tmp_path, capsys):
         msg = self._err(capsys, ["adapt", str(scenes[1]), "--out", str(tmp_path / "o"), "--steps", "0"])
         assert "--steps must be an integer >= 1" in msg and not (tmp_path / "o").exists()
-
-    def test_more_sources_than_the_synthetic_scenes_have(self, scenes, tmp_path, capsys):
-        msg = self._err(capsys, ["adapt", str(scenes[1]), "--out", str(tmp_path / "o"), "--steps", "2",
-                                 "--synth-ratio", "0.5", "--adapt-num-src", "12"])
-        assert "--adapt-num-src 12 with --synth-ratio 0.5" in msg and "at most 11 sources" in msg
-        assert "Traceback" not in msg and not (tmp_path / "o").exists()
 
     def test_scene_without_cameras(self, scenes, tmp_path, capsys):
         bare = tmp_path / "bare"
