@@ -85,14 +85,14 @@ class AdaptConfig:
         from aramvs.train import TrainConfig
 
         synth = tuple(self.synth) or (tuple(WORLD_FAMILIES) if self.synth_ratio > 0 else ())
-        views = TrainConfig.synth_views  # the synthetic batches' scenes: TrainConfig's default view count
+        views = TrainConfig.synth_views  # the synthetic batches' scenes (passed below: checked = used)
         if synth and self.num_src >= views:
             raise ConfigError(f"adapt: --adapt-num-src {self.num_src} with --synth-ratio {self.synth_ratio}: "
                               f"the synthetic batches' scenes have {views} views, so at most {views - 1} "
                               f"sources")
         return TrainConfig(
             data=(str(scene_dir),), out_dir=str(out_dir), self_supervised=True, synth_ratio=self.synth_ratio,
-            synth=synth, synth_size=tuple(self.synth_size), smoothness_weight=self.smoothness_weight,
+            synth=synth, synth_size=tuple(self.synth_size), synth_views=views, smoothness_weight=self.smoothness_weight,
             freeze_bn=self.freeze_bn, num_src=self.num_src, max_size=self.max_size, batch_size=self.batch_size,
             epochs=_EPOCHS, max_steps=self.steps, optimizer=self.optimizer, lr=self.lr, lr_gamma=1.0,
             seed=self.seed, log_every=1, image_every=10 ** 9, ckpt_every=self.ckpt_every, device=device,
