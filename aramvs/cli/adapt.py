@@ -11,6 +11,7 @@ OUT/ckpt/last.pt with the stored settings; a larger --steps trains on.
 Examples:
   aramvs adapt ../shared/data/dtu_scan24_640x512 --out out/adapt24 --steps 100
   aramvs adapt my_scene --out out/mine --steps 500 --max-size 640 --synth-ratio 0.25
+  aramvs adapt my_scene --out out/mine_pl --steps 100 --pseudo-labels
   aramvs infer my_scene --checkpoint out/mine/adapted.pt --out out/mine_depth
 """
 from __future__ import annotations
@@ -35,6 +36,11 @@ def add_adapt_arguments(g, *, steps_flag: str = "--steps") -> None:
                    help="update BatchNorm statistics too (default: frozen, as batches of one scene are small)")
     g.add_argument("--adapt-ckpt-every", type=int, default=10, help="steps between saved states for resuming (default 10)")
     g.add_argument("--adapt-seed", type=int, default=0, help="seed of the order of the views while adapting (default 0)")
+    g.add_argument("--pseudo-labels", action="store_true",
+                   help="first label the scene with the starting model's depths that the fusion keeps (consistent "
+                        "across views; written to OUT/pseudo) and add a depth loss towards them")
+    g.add_argument("--pseudo-weight", type=float, default=0.1,
+                   help="weight of that depth loss against the photometric one (default 0.1)")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,7 +59,8 @@ def adapt_config_from_args(args, steps: int):
 
     return AdaptConfig(steps=steps, lr=args.adapt_lr, num_src=args.adapt_num_src, max_size=args.max_size,
                        freeze_bn=not args.train_bn, smoothness_weight=args.smoothness_weight,
-                       synth_ratio=args.synth_ratio, ckpt_every=args.adapt_ckpt_every, seed=args.adapt_seed)
+                       synth_ratio=args.synth_ratio, ckpt_every=args.adapt_ckpt_every, seed=args.adapt_seed,
+                       pseudo_labels=args.pseudo_labels, pseudo_weight=args.pseudo_weight)
 
 
 def checkpoint_path(name: str) -> str:

@@ -53,6 +53,11 @@ class AdaptConfig:
         synth_size: (width, height) of the synthetic batches.
         ckpt_every: steps between saved training states.
         seed: seeds the order of the views.
+        pseudo_labels: first label the scene with the starting model's consensus depths
+            (:mod:`aramvs.pipeline.pseudo`: inferred, fused with the default consistency
+            thresholds, written to ``OUT/pseudo``) and add a depth loss towards them.
+        pseudo_weight: weight of that depth loss (in depth intervals, as the supervised loss)
+            against the photometric loss.
     """
 
     steps: int = 100
@@ -68,6 +73,8 @@ class AdaptConfig:
     synth_size: tuple[int, int] = (320, 256)
     ckpt_every: int = 10
     seed: int = 0
+    pseudo_labels: bool = False
+    pseudo_weight: float = 0.1
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -78,9 +85,13 @@ class AdaptConfig:
             raise ConfigError(f"adapt: --adapt-lr must be positive, got {self.lr}")
         if isinstance(self.num_src, bool) or not isinstance(self.num_src, int) or self.num_src < 1:
             raise ConfigError(f"adapt: --adapt-num-src must be an integer >= 1, got {self.num_src!r}")
+        if isinstance(self.pseudo_weight, bool) or not (isinstance(self.pseudo_weight, (int, float))
+                                                        and self.pseudo_weight > 0):
+            raise ConfigError(f"adapt: --pseudo-weight must be a positive number, got {self.pseudo_weight!r}")
 
     def train_config(self, scene_dir: Path, out_dir: Path, *, device: str):
-        """The :class:`~aramvs.train.TrainConfig` of this adaptation."""
+        """The :class:`~aramvs.train.TrainConfig` of this adaptation (with ``pseudo_labels``
+        it trains on the labelled copy ``OUT/pseudo/scene`` of the scene)."""
         from aramvs.synth.config import WORLD_FAMILIES
         from aramvs.train import TrainConfig
 
@@ -91,12 +102,18 @@ class AdaptConfig:
                               f"the synthetic batches' scenes have {views} views, so at most {views - 1} "
                               f"sources")
         return TrainConfig(
-            data=(str(scene_dir),), out_dir=str(out_dir), self_supervised=True, synth_ratio=self.synth_ratio,
+            data=(str(pseudo_scene(out_dir) if self.pseudo_labels else scene_dir),), out_dir=str(out_dir),
+            self_supervised=True, synth_ratio=self.synth_ratio, pseudo_weight=self.pseudo_weight if self.pseudo_labels else 0.0,
             synth=synth, synth_size=tuple(self.synth_size), synth_views=views, smoothness_weight=self.smoothness_weight,
             freeze_bn=self.freeze_bn, num_src=self.num_src, max_size=self.max_size, batch_size=self.batch_size,
             epochs=_EPOCHS, max_steps=self.steps, optimizer=self.optimizer, lr=self.lr, lr_gamma=1.0,
             seed=self.seed, log_every=1, image_every=10 ** 9, ckpt_every=self.ckpt_every, device=device,
             progress=False, log_name=ADAPT_LOG)
+
+
+def pseudo_scene(out_dir: Path) -> Path:
+    """Where an adaptation with pseudo-labels keeps its labelled copy of the scene."""
+    return Path(out_dir) / "pseudo" / "scene"
 
 
 #: TrainConfig fields a resumed adaptation takes from the call, not from the stored state.
@@ -136,7 +153,13 @@ def _resume_state(out: Path, scene_dir: Path) -> dict | None:
     tc = state.get("train_config")
     if not isinstance(tc, dict) or tc.get("log_name") != ADAPT_LOG or "optimizer" not in state:
         raise ConfigError(f"adapt: {out} holds another training run ({last}); choose another --out")
-    if [str(Path(d).resolve()) for d in tc.get("data", [])] != [str(scene_dir.resolve())]:
+    stored = [str(Path(d).resolve()) for d in tc.get("data", [])]
+    if stored == [str(pseudo_scene(out).resolve())]:  # labelled copy: the scene is the one adapt.json names
+        try:
+            stored = [str(Path(json.loads((out / "adapt.json").read_text(encoding="utf-8"))["scene"]).resolve())]
+        except (OSError, ValueError, KeyError, TypeError):
+            stored = []
+    if stored != [str(scene_dir.resolve())]:
         raise ConfigError(f"adapt: {out} holds the adaptation to another scene ({tc.get('data')}); choose "
                           f"another --out")
     return state
@@ -211,6 +234,8 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
         out.mkdir(parents=True, exist_ok=True)
         write_text_atomic(out / "adapt.json", json.dumps({"scene": str(scene_dir), "init_checkpoint":
                                                           str(init_checkpoint), "config": asdict(config)}, indent=1))
+        if config.pseudo_labels:
+            _label(scene_dir, out, init, init_checkpoint, config, device=device, backend=backend, progress=progress)
     if state is not None and start < config.steps:
         _record_steps(out / "adapt.json", config.steps)
     t0 = time.perf_counter()
@@ -251,6 +276,28 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
             "first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None,
             "seconds": seconds,
             "seconds_per_step": seconds / ran if ran else None, "log": str(out / ADAPT_LOG), "plot": str(plot)}
+
+
+def _label(scene_dir: Path, out: Path, init: dict, init_checkpoint, config: AdaptConfig, *, device: str,
+           backend: str, progress: bool) -> dict:
+    """Pseudo-labels of the scene by the starting model (``OUT/pseudo``; reused when there)."""
+    from aramvs.checkpoint import build_model
+    from aramvs.devices import resolve_device
+    from aramvs.pipeline.pseudo import PseudoLabelConfig, pseudo_label_scene
+
+    dev = resolve_device(device)
+    model = build_model(init, backend=backend, where=init_checkpoint).to(dev).eval()
+    import hashlib
+
+    model_id = hashlib.sha256(Path(init_checkpoint).read_bytes()).hexdigest()
+    res = pseudo_label_scene(scene_dir, pseudo_scene(out).parent, model,
+                             PseudoLabelConfig(num_src=config.num_src, max_size=config.max_size),
+                             model_id=model_id, device=dev, backend=backend, progress=progress)
+    del model
+    if not res["labelled"] > 0:
+        raise ConfigError(f"adapt: --pseudo-labels: no pixel of {scene_dir} is consistent across its views with "
+                          f"the starting model; adapt without --pseudo-labels")
+    return res
 
 
 def _ignored_settings(asked, stored) -> list[str]:

@@ -72,7 +72,15 @@ def _camera_and_image(vid: int, depth_dir: Path, scene, hw: tuple[int, int]):
     return K, view.camera.E, img
 
 
-def _load_views(depth_dir: Path, scene_dir: Path | None):
+def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
+    """An inference folder's maps with their cameras, images and source lists, ready to fuse.
+
+    Returns:
+        (ids, depths, confidences, Ks, Es, images, sources): the view ids in order; per view
+        the [H, W] depth and confidence, K [3, 3] at the maps' size, world-to-camera E
+        [4, 4], the image [H, W, 3]; and per view the indices (into ``ids``) of its
+        pair.txt sources that were inferred too.
+    """
     from aramvs.data.pairs import read_pairs
     from aramvs.data.pfm import read_pfm
     from aramvs.data.scene import Scene
@@ -146,7 +154,7 @@ def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scen
         if foreign:
             raise ConfigError(f"mask folder {mask_dir} holds other files ({foreign[:3]}); --overwrite only replaces "
                               f"a mask folder written by aramvs fuse; choose another --masks")
-    ids, depths, confs, Ks, Es, images, sources = _load_views(depth_dir, scene_dir)
+    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
     dev = torch.device(device)
     res = fuse_depth_maps(
         torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),

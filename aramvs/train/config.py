@@ -63,6 +63,9 @@ class TrainConfig:
         smoothness_weight: weight of the edge-aware depth smoothness term.
         freeze_bn: keep BatchNorm layers in eval mode (running statistics frozen) while
             training: for adaptation with batches of one or two samples.
+        pseudo_weight: weight of the depth loss on self-supervised ``data`` batches that carry
+            depth maps (pseudo-labels, :mod:`aramvs.pipeline.pseudo`), added to their
+            photometric loss; 0 (default): depth maps of self-supervised data are not used.
 
     Validation (streamed synthetic scenes of the validation split):
         val_every: evaluate every N optimizer steps (0: never); writes "val" records to
@@ -112,6 +115,7 @@ class TrainConfig:
     synth_ratio: float = 0.0
     smoothness_weight: float = 1e-3
     freeze_bn: bool = False
+    pseudo_weight: float = 0.0
     val_every: int = 0
     val_scenes: int = 6
     val_refs: int = 3
@@ -141,6 +145,12 @@ class TrainConfig:
                               "--synth-ratio R)")
         if not self.smoothness_weight >= 0:
             raise ConfigError(f"train: smoothness_weight must be >= 0, got {self.smoothness_weight}")
+        if isinstance(self.pseudo_weight, bool) or not (isinstance(self.pseudo_weight, (int, float))
+                                                        and self.pseudo_weight >= 0):
+            raise ConfigError(f"train: pseudo_weight must be a number >= 0, got {self.pseudo_weight!r}")
+        if self.pseudo_weight > 0 and not self.self_supervised:
+            raise ConfigError("train: pseudo_weight adds a depth loss to --self-supervised batches and needs "
+                              "--self-supervised (supervised runs train on the depth maps anyway)")
         if not self.log_name or "/" in self.log_name or "\\" in self.log_name or self.log_name.startswith("."):
             raise ConfigError(f"train: log_name must be a plain file name, got {self.log_name!r}")
         if self.synth:

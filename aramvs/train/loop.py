@@ -182,7 +182,8 @@ class _Run:
     # ------------------------------------------------------------------ steps
     def forward_loss(self, batch: dict, num_stages: int):
         """(outputs, loss, terms): the depth loss, or the photometric one for self-supervised
-        batches (all batches of a ``self_supervised`` run but the streamed synthetic ones)."""
+        batches (all batches of a ``self_supervised`` run but the streamed synthetic ones), plus
+        ``pseudo_weight`` times the depth loss where such a batch carries depth maps."""
         from aramvs.model import PhotometricConfig, mvs_loss, photometric_loss
 
         with torch.autocast("cuda", dtype=torch.bfloat16) if self.amp else nullcontext():
@@ -194,6 +195,11 @@ class _Run:
             loss, terms = photometric_loss(outputs, batch["images"], batch["intrinsics"], batch["extrinsics"],
                                            valid=batch.get("image_valid"), config=pcfg)
             terms["self_supervised"] = 1.0
+            if self.cfg.pseudo_weight > 0 and "depth" in batch:
+                pseudo, pterms = mvs_loss(outputs, batch["depth"].float(), batch.get("mask"), self.model_config,
+                                          depth_range=batch["depth_range"])
+                loss = loss + self.cfg.pseudo_weight * pseudo
+                terms["pseudo"], terms["pseudo_fraction"] = pseudo, pterms["valid_fraction"]
         else:
             loss, terms = mvs_loss(outputs, batch["depth"].float(), batch.get("mask"), self.model_config,
                                    depth_range=batch["depth_range"])
