@@ -3,7 +3,9 @@
 The images carry the signal: a correct depth map makes every source view, warped into the
 reference, look like the reference (:func:`aramvs.model.photometric_loss`). Adaptation is
 an ordinary self-supervised training run (:func:`aramvs.train.train`, one loop) on the
-scene's views, started from a checkpoint, with a constant learning rate.
+scene's views, started from a checkpoint, with a constant learning rate. With pseudo-labels
+the depths the starting model's views agree on (fused with the default thresholds) are
+trained towards as well.
 
 Layout of the output folder (nothing else is written; the scene is only read):
 
@@ -16,6 +18,9 @@ Layout of the output folder (nothing else is written; the scene is only read):
                             steps and on Ctrl-C / SIGTERM: running the same adaptation again
                             continues from it with its stored settings (more steps: raise
                             ``steps``)
+    OUT/pseudo/             with ``pseudo_labels``: the starting model's depth maps and the
+                            labelled copy of the scene (links to its images, cams and
+                            pair.txt, plus depths/), see :mod:`aramvs.pipeline.pseudo`
 """
 from __future__ import annotations
 
