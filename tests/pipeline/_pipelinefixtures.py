@@ -1,6 +1,7 @@
 """Helpers shared by the pipeline tests."""
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,3 +19,17 @@ def exact_depth_folder(scene: Path, out: Path) -> Path:
         write_pfm(out / "depth_est" / p.name, d)
         write_pfm(out / "confidence" / p.name, np.ones_like(d))
     return out
+
+
+def scene_pair(root: Path, config) -> tuple[Path, Path]:
+    """(the synthetic scene of ``config`` rendered into ``root/gt`` with GT depth, a copy in
+    ``root/nodepth`` with only its cams, images and pair.txt)."""
+    from aramvs.synth import generate_scene
+
+    gt = generate_scene(config, root / "gt", progress=False)
+    nd = root / "nodepth"
+    nd.mkdir()
+    for name in ("cams", "images"):
+        shutil.copytree(gt / name, nd / name)
+    shutil.copy(gt / "pair.txt", nd / "pair.txt")
+    return gt, nd

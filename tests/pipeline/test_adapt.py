@@ -12,18 +12,7 @@ import torch
 from aramvs.checkpoint import load_checkpoint, save_checkpoint
 from aramvs.cli.main import main as cli
 from aramvs.errors import ConfigError
-
-
-def _scene_pair(root: Path, config) -> tuple[Path, Path]:
-    from aramvs.synth import generate_scene
-
-    gt = generate_scene(config, root / "gt", progress=False)
-    nd = root / "nodepth"
-    nd.mkdir()
-    for name in ("cams", "images"):
-        shutil.copytree(gt / name, nd / name)
-    shutil.copy(gt / "pair.txt", nd / "pair.txt")
-    return gt, nd
+from _pipelinefixtures import scene_pair
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +20,7 @@ def scenes(tmp_path_factory):
     """(a tiny rendered scene with GT depth, the same scene without depth maps)."""
     from aramvs.synth import preset
 
-    return _scene_pair(tmp_path_factory.mktemp("adapt"), preset("tiny", seed=5, width=64, height=48))
+    return scene_pair(tmp_path_factory.mktemp("adapt"), preset("tiny", seed=5, width=64, height=48))
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +32,7 @@ def object_scenes(tmp_path_factory):
     drifts, so the adaptation check uses a scene of the kind the world trains on."""
     from aramvs.synth import preset
 
-    return _scene_pair(tmp_path_factory.mktemp("adapt_obj"), preset("objects", seed=5, width=128, height=96))
+    return scene_pair(tmp_path_factory.mktemp("adapt_obj"), preset("objects", seed=5, width=128, height=96))
 
 
 @pytest.fixture(scope="module")

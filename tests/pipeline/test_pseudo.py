@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -11,21 +10,15 @@ import torch
 
 from aramvs.cli.main import main as cli
 from aramvs.errors import ConfigError
+from _pipelinefixtures import scene_pair
 
 
 @pytest.fixture(scope="module")
 def scenes(tmp_path_factory):
     """(a rendered 96x64 object scene with GT depth, the same scene without depth maps)."""
-    from aramvs.synth import generate_scene, preset
+    from aramvs.synth import preset
 
-    root = tmp_path_factory.mktemp("pseudo")
-    gt = generate_scene(preset("objects", seed=7, width=96, height=64), root / "gt", progress=False)
-    nd = root / "nodepth"
-    nd.mkdir()
-    for name in ("cams", "images"):
-        shutil.copytree(gt / name, nd / name)
-    shutil.copy(gt / "pair.txt", nd / "pair.txt")
-    return gt, nd
+    return scene_pair(tmp_path_factory.mktemp("pseudo"), preset("objects", seed=7, width=96, height=64))
 
 
 def _random_cameras(N: int, H: int, W: int, gen: torch.Generator):
