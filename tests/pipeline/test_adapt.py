@@ -83,7 +83,8 @@ class TestAdaptation:
         (shipped 2026-12-20): at lr 3e-4 the depth error rose 0.0843 -> 0.0950 (the model
         starts nearer the truth and the larger steps overshoot it); at the command's default
         lr 1e-4, used here since: photometric 0.578 -> 0.546, depth error 0.0843 -> 0.0794
-        (down 6 %)."""
+        (down 6 %). cpu8 weights (shipped 2026-12-21): 0.576 -> 0.547, depth error 0.0906 ->
+        0.0759 (down 16 %)."""
         from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
         from aramvs.weights import bundled_checkpoint
 
@@ -99,6 +100,24 @@ class TestAdaptation:
         # against five); the evaluation over all views above is the measure
         losses = [r["loss"] for r in _log(tmp_path / "a")]
         assert len(losses) == 20 and all(0 < x < 10 for x in losses)
+
+    @pytest.mark.slow
+    def test_with_pseudo_labels_the_depth_error_falls(self, object_scenes, tmp_path, one_torch_thread):
+        """The same 20 steps with ``--pseudo-labels``: the depth error against ground truth
+        falls too (consensus labels must not pull the depths away from the truth). Measured
+        with the cpu8 weights (2026-12-21): photometric 0.576 -> 0.558, depth error 0.0906 ->
+        0.0805 (down 11 %; 16 % without pseudo-labels on this scene)."""
+        from aramvs.pipeline.adapt import AdaptConfig, adapt_scene
+        from aramvs.weights import bundled_checkpoint
+
+        gt, nd = object_scenes
+        before = _evaluate(bundled_checkpoint(), gt)
+        res = adapt_scene(nd, tmp_path / "a", AdaptConfig(steps=20, ckpt_every=100, pseudo_labels=True),
+                          init_checkpoint=bundled_checkpoint(), device="cpu", progress=False)
+        after = _evaluate(Path(res["checkpoint"]), gt)
+        assert after[1] < before[1], (before, after)
+        recs = _log(tmp_path / "a")
+        assert len(recs) == 20 and all(r["pseudo_fraction"] > 0 for r in recs)
 
     def test_cli_outputs_load_in_infer(self, scenes, tiny_ckpt, tmp_path, one_torch_thread):
         from aramvs.data.images import read_image
