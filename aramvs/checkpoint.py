@@ -71,6 +71,17 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return data
 
 
+def file_sha256(path: str | Path) -> str:
+    """The sha256 of a file (a checkpoint's identity in inference and label fingerprints)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def build_model(ckpt: dict[str, Any], *, backend: str = "auto", where: str | Path = "<checkpoint>"):
     """The :class:`ARAIMVSNet` a checkpoint describes, with its weights loaded.
 

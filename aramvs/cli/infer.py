@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_model(checkpoint: str, backend: str, planes: str | None = None):
     """Model from a checkpoint path or 'bundled', with optional plane override."""
-    from aramvs.checkpoint import build_model, load_checkpoint
+    from aramvs.checkpoint import build_model, file_sha256, load_checkpoint
     from aramvs.cli._common import model_config_from_args
     from aramvs.weights import bundled_checkpoint
 
@@ -59,16 +59,6 @@ def load_model(checkpoint: str, backend: str, planes: str | None = None):
         m2.load_state_dict(model.state_dict())
         model = m2
     return model, ckpt
-
-
-def file_sha256(path) -> str:
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def parse_views(text: str | None):

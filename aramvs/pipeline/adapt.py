@@ -286,18 +286,15 @@ def adapt_scene(scene_dir: str | Path, out_dir: str | Path, config: AdaptConfig 
 def _label(scene_dir: Path, out: Path, init: dict, init_checkpoint, config: AdaptConfig, *, device: str,
            backend: str, progress: bool) -> dict:
     """Pseudo-labels of the scene by the starting model (``OUT/pseudo``; reused when there)."""
-    from aramvs.checkpoint import build_model
+    from aramvs.checkpoint import build_model, file_sha256
     from aramvs.devices import resolve_device
     from aramvs.pipeline.pseudo import PseudoLabelConfig, pseudo_label_scene
 
     dev = resolve_device(device)
     model = build_model(init, backend=backend, where=init_checkpoint).to(dev).eval()
-    import hashlib
-
-    model_id = hashlib.sha256(Path(init_checkpoint).read_bytes()).hexdigest()
     res = pseudo_label_scene(scene_dir, pseudo_scene(out).parent, model,
                              PseudoLabelConfig(num_src=config.num_src, max_size=config.max_size),
-                             model_id=model_id, device=dev, backend=backend, progress=progress)
+                             model_id=file_sha256(init_checkpoint), device=dev, backend=backend, progress=progress)
     del model
     if not res["labelled"] > 0:
         raise ConfigError(f"adapt: --pseudo-labels: no pixel of {scene_dir} is consistent across its views with "

@@ -120,6 +120,26 @@ def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
     return ids, depths, confs, Ks, Es, images, sources
 
 
+def fuse_depth_folder(depth_dir: Path, config, *, scene_dir: Path | None = None,
+                      device: str | torch.device = "cpu", backend: str = "auto", progress: bool = True):
+    """Fuse an inference folder's maps (:func:`load_depth_folder`) in memory, writing nothing.
+
+    Returns:
+        (ids, extrinsics, result): the view ids in order, their world-to-camera E [N, 4, 4]
+        (float64 numpy) and the :class:`~aramvs.ops.fusion.FusionResult` on ``device``.
+    """
+    from aramvs.ops.fusion import fuse_depth_maps
+
+    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
+    dev = torch.device(device)
+    res = fuse_depth_maps(
+        torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
+        torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
+        torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev),
+        sources, config, backend=backend, progress=progress)
+    return ids, np.stack(Es).astype(np.float64), res
+
+
 def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scene_dir: str | Path | None = None,
                 mask_dir: str | Path | None = None, device: str | torch.device = "cpu", backend: str = "auto",
                 progress: bool = True, overwrite: bool = False) -> FusedCloud:
@@ -135,7 +155,7 @@ def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scen
         mask_dir: where to write ``{id:08d}.png`` kept-pixel masks (default: next to the
             PLY, ``<name>_masks/``).
     """
-    from aramvs.ops.fusion import FusionConfig, fuse_depth_maps
+    from aramvs.ops.fusion import FusionConfig
     from aramvs.pointcloud import write_ply
     from aramvs.viz import write_png
 
@@ -154,13 +174,8 @@ def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scen
         if foreign:
             raise ConfigError(f"mask folder {mask_dir} holds other files ({foreign[:3]}); --overwrite only replaces "
                               f"a mask folder written by aramvs fuse; choose another --masks")
-    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
-    dev = torch.device(device)
-    res = fuse_depth_maps(
-        torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
-        torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
-        torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev),
-        sources, config, backend=backend, progress=progress)
+    ids, _, res = fuse_depth_folder(depth_dir, config, scene_dir=scene_dir, device=device, backend=backend,
+                                    progress=progress)
     points = res.points.cpu().numpy()
     colors = res.colors.cpu().numpy()
     masks = res.masks.cpu().numpy()

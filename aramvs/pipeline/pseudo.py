@@ -131,8 +131,7 @@ def pseudo_label_scene(scene_dir: str | Path, out_dir: str | Path, model, config
     from aramvs.data.pfm import write_pfm
     from aramvs.data.scene import Scene
     from aramvs.fsutil import write_text_atomic
-    from aramvs.ops.fusion import fuse_depth_maps
-    from aramvs.pipeline.fuse import load_depth_folder
+    from aramvs.pipeline.fuse import fuse_depth_folder
     from aramvs.pipeline.infer import InferConfig, infer_scene
 
     scene_dir, out = Path(scene_dir), Path(out_dir)
@@ -149,13 +148,9 @@ def pseudo_label_scene(scene_dir: str | Path, out_dir: str | Path, model, config
     infer_scene(scene_dir, model, out / "depth", InferConfig(num_src=config.num_src, max_size=config.max_size,
                                                              previews=False),
                 device=device, progress=progress, model_id=model_id)
-    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(out / "depth", scene_dir)
-    dev = torch.device(device)
-    res = fuse_depth_maps(torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
-                          torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
-                          torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev),
-                          sources, config.fusion, backend=backend, progress=progress)
-    labels = label_depths(res.points, res.masks, torch.from_numpy(np.stack(Es)).to(dev)).cpu().numpy()
+    ids, Es, res = fuse_depth_folder(out / "depth", config.fusion, scene_dir=scene_dir, device=device,
+                                     backend=backend, progress=progress)
+    labels = label_depths(res.points, res.masks, torch.from_numpy(Es)).cpu().numpy()
     labelled = out / "scene"
     (labelled / "depths").mkdir(parents=True, exist_ok=True)
     for name in ("images", "cams", "pair.txt"):
