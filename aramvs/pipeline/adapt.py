@@ -108,7 +108,8 @@ class AdaptConfig:
                               f"sources")
         return TrainConfig(
             data=(str(pseudo_scene(out_dir) if self.pseudo_labels else scene_dir),), out_dir=str(out_dir),
-            self_supervised=True, synth_ratio=self.synth_ratio, pseudo_weight=self.pseudo_weight if self.pseudo_labels else 0.0,
+            self_supervised=True, synth_ratio=self.synth_ratio,
+            pseudo_weight=self.pseudo_weight if self.pseudo_labels else 0.0,
             synth=synth, synth_size=tuple(self.synth_size), synth_views=views, smoothness_weight=self.smoothness_weight,
             freeze_bn=self.freeze_bn, num_src=self.num_src, max_size=self.max_size, batch_size=self.batch_size,
             epochs=_EPOCHS, max_steps=self.steps, optimizer=self.optimizer, lr=self.lr, lr_gamma=1.0,

@@ -108,8 +108,8 @@ def _link(target: Path, link: Path) -> None:
     link.symlink_to(target, target_is_directory=target.is_dir())
 
 
-def pseudo_label_scene(scene_dir: str | Path, out_dir: str | Path, model, config: PseudoLabelConfig = PseudoLabelConfig(),
-                       *, model_id: str | None = None, device: str | torch.device = "cpu", backend: str = "auto",
+def pseudo_label_scene(scene_dir: str | Path, out_dir: str | Path, model,
+                       config: PseudoLabelConfig = PseudoLabelConfig(), *, model_id: str | None = None, device: str | torch.device = "cpu", backend: str = "auto",
                        progress: bool = True) -> dict:
     """Infer, fuse and write a scene's pseudo-labels into ``out_dir`` (see the module docstring).
 
