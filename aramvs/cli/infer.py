@@ -14,6 +14,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import time
 
 from aramvs.cli._common import add_backend
 
@@ -36,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", default=None, help="only these reference views, e.g. 0,1,5 or 0-9 (default: all)")
     p.add_argument("--amp", choices=("off", "bf16"), default="off", help="bf16 autocast on CUDA")
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
+    p.add_argument("--io-threads", type=int, default=2,
+                   help="threads writing finished views while the next runs (one more reads ahead); "
+                        "0: read, compute and write one after the other (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -111,12 +115,20 @@ def run(args) -> int:
         model, ckpt = load_model(args.checkpoint, args.backend, args.planes)
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
-                      previews=not args.no_previews, amp=args.amp, views=parse_views(args.views))
+                      previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
+                      io_threads=args.io_threads)
+    t0 = time.perf_counter()
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,
                           world_size=info.world_size, progress=not args.no_progress, model_id=model_id)
+    wall = time.perf_counter() - t0
     records = distributed.gather_records(records, info)
     if info.is_main:
         print(summary_table(records))
+        done = sum(r["status"] == "done" for r in records)
+        if done:
+            ranks = f" ({info.world_size} ranks together)" if info.world_size > 1 else ""
+            print(f"end to end (opening the scene, reading images, network, writing files): {wall:.1f} s, "
+                  f"{1000 * wall / done:.0f} ms a view{ranks}")
         print(f"depth maps in {args.out}/depth_est, confidence in {args.out}/confidence")
     distributed.teardown(info)
     return 0

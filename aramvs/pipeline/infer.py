@@ -12,7 +12,8 @@ Output folder (a scene layout of its own, so fusion needs nothing else):
 
 Every file is written atomically; a view whose depth and confidence maps exist is skipped,
 so an interrupted run resumed with the same command finishes the job and gives the same
-files as an uninterrupted one. Under torchrun the views are sharded across ranks.
+files as an uninterrupted one. Under torchrun the views are sharded across ranks. Reading
+and writing overlap the network (``InferConfig.io_threads``).
 """
 from __future__ import annotations
 
@@ -20,12 +21,14 @@ import json
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
+from aramvs.pipeline._infer_io import Prefetcher, Writer
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,10 @@ class InferConfig:
         memory_fraction: refuse a view whose estimated peak memory exceeds this share of
             the free device memory (the message names the settings to lower).
         views: only these reference views (None: all).
+        io_threads: threads that write finished views in the background, beside one that
+            reads the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
+            writes in the calling thread, one view after the other. The files are the same
+            either way.
     """
 
     num_src: int = 4
@@ -52,6 +59,7 @@ class InferConfig:
     amp: str = "off"
     memory_fraction: float = 0.9
     views: tuple[int, ...] | None = None
+    io_threads: int = 2
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -60,6 +68,8 @@ class InferConfig:
             raise ConfigError(f"infer: confidence must be 'final' or 'stage1', got {self.confidence!r}")
         if self.amp not in ("off", "bf16"):
             raise ConfigError(f"infer: amp must be 'off' or 'bf16', got {self.amp!r}")
+        if isinstance(self.io_threads, bool) or not isinstance(self.io_threads, int) or self.io_threads < 0:
+            raise ConfigError(f"infer: io_threads must be an integer >= 0, got {self.io_threads!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -125,9 +135,11 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
 
     Steps: open the scene (:func:`_open_scene`), prepare the output folder and refuse one
     made with other settings (:func:`_prepare_output`), pick this rank's views
-    (:func:`_shard_views`), then per view: skip it when done, check the memory it needs
+    (:func:`_shard_views`) and drop those done, then per view: check the memory it needs
     (:func:`_check_memory`), run the network (:func:`_run_network`) and write its files
-    (:func:`_write_view`, the two maps last).
+    (:func:`_write_view`, the two maps last). With ``config.io_threads`` the next views
+    are read ahead and the finished ones written behind on background threads, so the
+    device does not wait on the disk.
 
     Args:
         scene_dir: an MVSNet-layout scene.
@@ -153,34 +165,59 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
     model = model.to(device).eval()
     indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
-    records = []
+    records: dict[int, dict] = {}
+    todo = []
+    for i in indices:
+        vid = ds.items[i][1]
+        if _outputs_exist(out, vid):
+            records[i] = {"view": vid, "status": "skipped"}
+        else:
+            todo.append(i)
     bar = _progress_bar(progress and rank == 0, len(indices), scene.name)
+    if bar is not None and len(todo) < len(indices):
+        bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
+    pin = device.type == "cuda"
+    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=2 if config.io_threads else 0)
+    writer = Writer(config.io_threads, depth=2 * config.io_threads)
     try:
-        for i in indices:
+        for i, item in reader:
             _, vid, srcs = ds.items[i]
-            if _outputs_exist(out, vid):
-                records.append({"view": vid, "status": "skipped"})
-            else:
-                item = ds[i]
-                n, _, H, W = item["images"].shape
-                _check_memory(vid, H, W, n, model, device, config.memory_fraction)
-                res, secs, peak = _run_network(model, item, device, config.amp, vid)
-                _write_view(out, vid, item, ds.plan(i), res, scene.views[vid].camera, config)
-                rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
-                       "sources": list(srcs), "device": str(device)}
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                records.append(rec)
+            n, _, H, W = item["images"].shape
+            _check_memory(vid, H, W, n, model, device, config.memory_fraction)
+            res, secs, peak = _run_network(model, item, device, config.amp, vid)
+            arrays = _view_arrays(item, ds.plan(i), res, config)
+            del res
+            rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
+                   "sources": list(srcs), "device": str(device)}
+            records[i] = rec
+            writer.submit(vid, partial(_write_view, out, vid, arrays, scene.views[vid].camera, config),
+                          partial(_log_record, log, rec))
             if bar is not None:
                 bar.update(1)
-                if records[-1]["status"] == "done":
-                    bar.set_postfix(view=vid, s=f"{records[-1]['seconds']:.2f}")
+                bar.set_postfix(view=vid, s=f"{secs:.2f}")
+        writer.finish()
     finally:
+        reader.close()
+        writer.close()
         log.close()
         if bar is not None:
             bar.close()
-    return records
+    return [records[i] for i in indices]
+
+
+def _load_item(ds, index: int, pin: bool) -> dict:
+    """Dataset item ``index``; its tensors in page-locked memory when ``pin`` (CUDA), so the
+    copy to the device can overlap."""
+    item = ds[index]
+    if pin:
+        item = {k: (v.pin_memory() if isinstance(v, torch.Tensor) else v) for k, v in item.items()}
+    return item
+
+
+def _log_record(log, rec: dict) -> None:
+    log.write(json.dumps(rec) + "\n")
+    log.flush()
 
 
 def _check_method(model, config: InferConfig) -> None:
@@ -258,7 +295,8 @@ def _check_memory(vid: int, H: int, W: int, n: int, model, device: torch.device,
 
 def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
     """(network outputs, seconds, peak MiB on CUDA or None) of one item."""
-    batch = {k: (v.unsqueeze(0).to(device) if isinstance(v, torch.Tensor) else v) for k, v in item.items()}
+    batch = {k: (v.unsqueeze(0).to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v)
+             for k, v in item.items()}
     if device.type == "cuda":
         torch.cuda.synchronize(device)
         torch.cuda.reset_peak_memory_stats(device)
@@ -278,26 +316,32 @@ def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
     return res, secs, peak
 
 
-def _write_view(out: Path, vid: int, item: dict, plan, res: dict, cam, config: InferConfig) -> None:
-    """The view's camera, image, previews and maps, cut back to the valid window; the depth
-    and confidence maps last (their presence marks the view as done)."""
-    from aramvs.data.cams import Camera, write_cam
-    from aramvs.data.pfm import write_pfm
-    from aramvs.viz import colorize_confidence, colorize_depth, write_png
-
+def _view_arrays(item: dict, plan, res: dict, config: InferConfig) -> dict:
+    """What :func:`_write_view` writes of a view, as host arrays cut back to the valid window
+    (taken in the calling thread, so the device memory is free before the files are written)."""
     depth = res["depth"][0].float().cpu().numpy()
     conf = (res["confidence"] if config.confidence == "final" else res["confidence_per_stage"][:, 0])[0]
     conf = conf.float().cpu().numpy()
     ys, xs = plan.valid_window
-    depth, conf = depth[ys, xs], conf[ys, xs]
     K = item["intrinsics"][0].double().numpy().copy()
     K[0, 2] -= xs.start
     K[1, 2] -= ys.start
+    return {"depth": depth[ys, xs], "confidence": conf[ys, xs], "K": K,
+            "image": item["images"][0].permute(1, 2, 0).numpy()[ys, xs]}
+
+
+def _write_view(out: Path, vid: int, arrays: dict, cam, config: InferConfig) -> None:
+    """The view's camera, image, previews and maps; the depth and confidence maps last
+    (their presence marks the view as done)."""
+    from aramvs.data.cams import Camera, write_cam
+    from aramvs.data.pfm import write_pfm
+    from aramvs.viz import colorize_confidence, colorize_depth, write_png
+
+    depth, conf = arrays["depth"], arrays["confidence"]
     write_cam(out / "cams" / f"{vid:08d}_cam.txt",
-              Camera(K=K, E=cam.E, depth_min=cam.depth_min, depth_max=cam.depth_max,
+              Camera(K=arrays["K"], E=cam.E, depth_min=cam.depth_min, depth_max=cam.depth_max,
                      depth_interval=cam.depth_interval, num_planes=cam.num_planes))
-    img = item["images"][0].permute(1, 2, 0).numpy()[ys, xs]
-    write_png(out / "images" / f"{vid:08d}.png", img)
+    write_png(out / "images" / f"{vid:08d}.png", arrays["image"])
     if config.previews:
         write_png(out / "depth_est" / f"{vid:08d}.png", colorize_depth(depth))
         write_png(out / "confidence" / f"{vid:08d}.png", colorize_confidence(conf))

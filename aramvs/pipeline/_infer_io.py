@@ -1,0 +1,118 @@
+"""Reading and writing overlapped with the network in :func:`aramvs.pipeline.infer.infer_scene`.
+
+While the network works on one view, a background thread reads (decodes, resizes, pads and,
+for CUDA, pins) the next views' images, and a small pool of threads writes the finished
+views' files (PFM, PNG previews, cams, images). OpenCV's decoding / encoding and the file
+writes release the GIL, so the threads run beside the network. Both queues are bounded, so
+at most ``depth`` items wait in memory at either end.
+
+Errors keep their meaning: an error reading view k surfaces when the loop reaches view k
+(as it would without the threads); an error writing a view surfaces at the next view or at
+the end, names the view, and every view written before it is complete on disk. Nothing is
+left running when the loop ends or fails.
+"""
+from __future__ import annotations
+
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Callable, Iterable, Iterator
+
+from aramvs.errors import AramvsError
+
+
+class Prefetcher:
+    """Yields ``(index, load(index))`` for ``indices`` in order, loading up to ``depth`` ahead.
+
+    Args:
+        load: reads one item (called on a background thread when ``depth > 0``).
+        indices: the items wanted, in order.
+        depth: items loaded ahead of the one in use (0: each loaded when it is reached, in
+            the calling thread).
+    """
+
+    def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int):
+        self._load = load
+        self._todo = deque(indices)
+        self._depth = int(depth)
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="aramvs-read") if self._depth > 0 else None
+        self._ahead: deque[tuple[int, Future]] = deque()
+
+    def __iter__(self) -> Iterator[tuple[int, dict]]:
+        if self._pool is None:
+            while self._todo:
+                i = self._todo.popleft()
+                yield i, self._load(i)
+            return
+        while self._todo or self._ahead:
+            while self._todo and len(self._ahead) < self._depth + 1:
+                i = self._todo.popleft()
+                self._ahead.append((i, self._pool.submit(self._load, i)))
+            i, fut = self._ahead.popleft()
+            yield i, fut.result()  # a read error is raised here, at its own view
+
+    def close(self) -> None:
+        """Drop what was loaded ahead and stop the thread (waits for the read in flight)."""
+        self._todo.clear()
+        for _, fut in self._ahead:
+            fut.cancel()
+        self._ahead.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+
+
+class WriteError(AramvsError, OSError):
+    """Writing a view's files failed (disk full, no permission ...); ``view`` names it, the
+    cause (which names the file) is chained."""
+
+    def __init__(self, view: int, cause: BaseException):
+        self.view = view
+        super().__init__(f"view {view}: writing its outputs failed: {cause}")
+
+
+class Writer:
+    """Runs write jobs on ``threads`` background threads, at most ``depth`` waiting.
+
+    ``submit(view, job, done)`` queues ``job()``; ``done()`` runs in the calling thread once
+    the job has finished (in submission order), e.g. to log the view. ``threads = 0`` runs
+    each job at once in the calling thread.
+    """
+
+    def __init__(self, threads: int, depth: int):
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="aramvs-write") if threads > 0 else None
+        self._depth = max(1, int(depth))
+        self._pending: deque[tuple[int, Future, Callable[[], None]]] = deque()
+
+    def submit(self, view: int, job: Callable[[], None], done: Callable[[], None]) -> None:
+        if self._pool is None:
+            try:
+                job()
+            except OSError as e:
+                raise WriteError(view, e) from e
+            done()
+            return
+        self._collect(block=False)
+        while len(self._pending) >= self._depth:
+            self._collect_one()
+        self._pending.append((view, self._pool.submit(job), done))
+
+    def _collect_one(self) -> None:
+        view, fut, done = self._pending.popleft()
+        try:
+            fut.result()
+        except OSError as e:
+            raise WriteError(view, e) from e
+        done()
+
+    def _collect(self, block: bool) -> None:
+        while self._pending and (block or self._pending[0][1].done()):
+            self._collect_one()
+
+    def finish(self) -> None:
+        """Wait for every queued write; raises the first failure."""
+        self._collect(block=True)
+
+    def close(self) -> None:
+        """Wait for the writes in flight without raising (cleanup after another error)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+        self._pending.clear()

@@ -1,0 +1,225 @@
+"""Reading ahead and writing behind in `aramvs infer` (aramvs.pipeline._infer_io)."""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from aramvs.checkpoint import save_checkpoint
+from aramvs.cli.main import main as cli
+from aramvs.errors import AramvsError, ConfigError
+from aramvs.pipeline._infer_io import Prefetcher, WriteError, Writer
+
+
+class TestPrefetcher:
+    @pytest.mark.parametrize("depth", [0, 1, 3])
+    def test_yields_every_index_in_order(self, depth):
+        p = Prefetcher(lambda i: {"i": i}, [4, 2, 7, 1], depth)
+        assert [(i, item["i"]) for i, item in p] == [(4, 4), (2, 2), (7, 7), (1, 1)]
+        p.close()
+
+    def test_loads_ahead_on_another_thread(self):
+        seen = []
+        main = threading.get_ident()
+
+        def load(i):
+            seen.append((i, threading.get_ident() != main))
+            return i
+
+        p = Prefetcher(load, range(5), depth=2)
+        it = iter(p)
+        assert next(it) == (0, 0)
+        deadline = time.time() + 5
+        while len(seen) < 3 and time.time() < deadline:
+            time.sleep(0.01)
+        assert [i for i, _ in seen][:3] == [0, 1, 2]  # two read ahead of the one in use
+        assert all(other for _, other in seen)
+        assert [i for i, _ in it] == [1, 2, 3, 4]
+        p.close()
+
+    def test_a_read_error_surfaces_at_its_own_item(self):
+        def load(i):
+            if i == 2:
+                raise ValueError("view 2 is broken")
+            return i
+
+        got = []
+        p = Prefetcher(load, range(5), depth=2)
+        with pytest.raises(ValueError, match="view 2 is broken"):
+            for i, _ in p:
+                got.append(i)
+        p.close()
+        assert got == [0, 1]
+
+    def test_close_stops_early(self):
+        loaded = []
+        p = Prefetcher(lambda i: loaded.append(i) or i, range(100), depth=2)
+        for i, _ in p:
+            if i == 1:
+                break
+        p.close()
+        assert len(loaded) <= 5
+
+
+class TestWriter:
+    @pytest.mark.parametrize("threads", [0, 1, 3])
+    def test_jobs_run_and_finish_in_submission_order(self, threads):
+        written, finished = [], []
+        w = Writer(threads, depth=2)
+        for v in range(8):
+            w.submit(v, lambda v=v: (time.sleep(0.01 * (v % 3)), written.append(v)), lambda v=v: finished.append(v))
+        w.finish()
+        w.close()
+        assert sorted(written) == list(range(8))
+        assert finished == list(range(8))  # done callbacks in order, whatever order the writes ended
+
+    def test_pending_writes_are_bounded(self):
+        gate = threading.Event()
+        running = []
+        w = Writer(1, depth=2)
+        t = threading.Thread(target=lambda: [w.submit(v, lambda v=v: (running.append(v), gate.wait(5)), lambda: None)
+                                             for v in range(5)])
+        t.start()
+        time.sleep(0.3)
+        assert t.is_alive()  # the third submit waits for a free slot
+        gate.set()
+        t.join(5)
+        w.finish()
+        w.close()
+        assert running == [0, 1, 2, 3, 4]
+
+    @pytest.mark.parametrize("threads", [0, 2])
+    def test_an_os_error_names_the_view(self, threads):
+        def job(v):
+            if v == 3:
+                raise OSError(28, "No space left on device", "out/depth_est/00000003.pfm")
+
+        done = []
+        w = Writer(threads, depth=2)
+        with pytest.raises(WriteError, match=r"view 3: .*No space left on device.*00000003\.pfm") as e:
+            for v in range(6):
+                w.submit(v, lambda v=v: job(v), lambda v=v: done.append(v))
+            w.finish()
+        w.close()
+        assert isinstance(e.value, AramvsError) and e.value.view == 3
+        assert done == [0, 1, 2]
+
+    def test_other_errors_pass_unchanged(self):
+        w = Writer(1, depth=1)
+        w.submit(0, lambda: 1 / 0, lambda: None)
+        with pytest.raises(ZeroDivisionError):
+            w.finish()
+        w.close()
+
+
+# ---- through infer_scene and the CLI ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    from aramvs.synth import generate_scene, preset
+
+    return generate_scene(preset("tiny", seed=12, num_views=5), tmp_path_factory.mktemp("s") / "tiny", progress=False)
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    from aramvs.model import ARAIMVSNet, ModelConfig
+
+    torch.manual_seed(1)
+    model = ARAIMVSNet(ModelConfig(num_planes=(8, 8, 4, 4)))
+    path = tmp_path_factory.mktemp("ck") / "tiny.pt"
+    save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(), "step": 0,
+                           "epoch": 0, "epoch_samples": 0, "meta": {"summary": "random init (tests)"}})
+    return path
+
+
+ARGS = ["--num-src", "2", "--no-progress", "--device", "cpu"]
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+            if p.is_file() and p.suffix in (".pfm", ".png", ".txt")}
+
+
+class TestInferIOThreads:
+    def test_same_files_with_and_without_threads(self, scene, ckpt, tmp_path, capsys):
+        outs = {}
+        for n in (0, 3):
+            outs[n] = tmp_path / f"io{n}"
+            assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(outs[n]),
+                        "--io-threads", str(n), *ARGS]) == 0
+            printed = capsys.readouterr().out
+            assert "end to end" in printed and "ms a view" in printed
+        a, b = _files(outs[0]), _files(outs[3])
+        assert len([k for k in a if k.endswith(".pfm")]) == 10
+        assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
+        logged = [line for line in (outs[3] / "infer_log.jsonl").read_text().splitlines() if line]
+        assert len(logged) == 5
+
+    def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
+                                                                       capsys):
+        import aramvs.data.pfm as pfm_mod
+
+        real = pfm_mod.write_pfm
+
+        def full_disk(path, image):
+            if Path(path).name == "00000002.pfm" and Path(path).parent.name == "confidence":
+                raise OSError(28, "No space left on device", str(path))
+            return real(path, image)
+
+        monkeypatch.setattr(pfm_mod, "write_pfm", full_disk)
+        out = tmp_path / "out"
+        assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(out), "--io-threads", "2", *ARGS]) == 2
+        err = capsys.readouterr().err
+        assert "view 2" in err and "No space left on device" in err and "00000002.pfm" in err
+        assert not list(out.rglob("*.tmp*"))
+        assert not (out / "depth_est" / "00000002.pfm").exists()  # not marked done
+        for v in (0, 1):
+            assert (out / "depth_est" / f"{v:08d}.pfm").is_file() and (out / "confidence" / f"{v:08d}.pfm").is_file()
+        monkeypatch.setattr(pfm_mod, "write_pfm", real)
+        assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(out), *ARGS]) == 0
+        ref = tmp_path / "ref"
+        assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(ref), *ARGS]) == 0
+        a, b = _files(ref), _files(out)
+        assert all(a[k] == b[k] for k in a if k.endswith(".pfm")) and a.keys() == b.keys()
+
+    def test_a_broken_image_is_named(self, scene, ckpt, tmp_path, capsys):
+        import shutil
+
+        broken = tmp_path / "scene"
+        shutil.copytree(scene, broken)
+        img = sorted((broken / "images").iterdir())[3]
+        img.write_bytes(b"not an image")
+        assert cli(["infer", str(broken), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"), *ARGS]) == 2
+        assert img.name in capsys.readouterr().err
+
+    @pytest.mark.parametrize("bad", [-1, 1.5, True])
+    def test_bad_io_threads(self, bad):
+        from aramvs.pipeline.infer import InferConfig
+
+        with pytest.raises(ConfigError, match="io_threads"):
+            InferConfig(io_threads=bad)
+
+    def test_depth_maps_are_what_the_network_gave(self, scene, ckpt, tmp_path):
+        """The host arrays handed to the writer threads are copies cut to the valid window,
+        not views into buffers the next view reuses."""
+        from aramvs.checkpoint import build_model, load_checkpoint
+        from aramvs.data.datasets import SceneDataset
+        from aramvs.data.pfm import read_pfm
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        model = build_model(load_checkpoint(ckpt), backend="torch").eval()
+        infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=2, previews=False), progress=False)
+        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
+        for i in (0, 4):
+            item = ds[i]
+            with torch.no_grad():
+                res = model(*(item[k].unsqueeze(0) for k in ("images", "intrinsics", "extrinsics", "depth_range")))
+            ys, xs = ds.plan(i).valid_window
+            want = res["depth"][0].numpy()[ys, xs]
+            got = read_pfm(tmp_path / "o" / "depth_est" / f"{ds.items[i][1]:08d}.pfm")
+            np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
