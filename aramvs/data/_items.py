@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -94,14 +94,15 @@ def fit_gt(a: np.ndarray, hw: tuple[int, int], path: Path, *, upsample: str = "n
 def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequence[np.ndarray],
                depth_range: tuple[float, float], *, view_id: int, scene: str, plan_kw: dict,
                depth: np.ndarray | None = None, mask: np.ndarray | None = None,
-               plan: ImagePlan | None = None) -> dict:
+               plan: ImagePlan | None = None, read: Callable[[Path], np.ndarray] | None = None) -> dict:
     """The data-set item (see the project brief): reference first, then the sources.
 
     ``depth`` and ``mask`` are at the image's resolution before the plan; the item's
     ``mask`` is ``mask & (depth > 0)`` (either part when the other is missing), its
     ``image_valid`` (bool [H, W]) the pixels that come from the image rather than padding.
+    ``read`` reads one image (default :func:`~aramvs.data.images.read_image`).
     """
-    imgs = [read_image(p) for p in image_paths]
+    imgs = [(read or read_image)(p) for p in image_paths]
     hw = imgs[0].shape[:2]
     for p, im in zip(image_paths, imgs):
         if im.shape[:2] != hw:
@@ -109,7 +110,7 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
                                    f"{image_paths[0].name} is {hw[1]}x{hw[0]}")
     plan = plan or plan_image(hw, **plan_kw)
     item = {
-        "images": torch.from_numpy(np.stack([plan.image(im) for im in imgs]).transpose(0, 3, 1, 2).copy()),
+        "images": torch.from_numpy(plan.stack_chw(imgs)),
         "intrinsics": torch.from_numpy(np.stack([plan.intrinsics(K) for K in Ks]).astype(np.float32)),
         "extrinsics": torch.from_numpy(np.stack(Es).astype(np.float32)),
         "depth_range": torch.tensor(depth_range, dtype=torch.float32),

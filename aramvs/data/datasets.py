@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from torch.utils.data import Dataset
@@ -63,6 +63,9 @@ class SceneDataset(Dataset):
             (:meth:`set_epoch`; a training augmentation), ``"top"`` (default) takes the
             best; see :class:`~aramvs.data._items.SourceSampling`.
         last_line, default_num_planes, degenerate: passed to :meth:`Scene.load`.
+        image_reader: reads one image file into float32 [H, W, 3] RGB in [0, 1]
+            (default :func:`~aramvs.data.images.read_image`); e.g. a cache shared by the
+            references of a scene (inference reads each image once).
 
     Raises:
         SceneFormatError: a scene is malformed, or a reference has fewer than ``num_src``
@@ -73,7 +76,8 @@ class SceneDataset(Dataset):
                  allow_fewer: bool = False, skip_fewer: bool = False, max_size: int | None = None, multiple: int = 64, fit: str = "pad",
                  anchor: str = "topleft", load_gt: bool = True, mask_threshold: float = 127.0,
                  src_sampling: str = "top", src_pool: int = 10, seed: int = 0,
-                 last_line: str = "auto", default_num_planes: int = DEFAULT_NUM_PLANES, degenerate: str = "drop"):
+                 last_line: str = "auto", default_num_planes: int = DEFAULT_NUM_PLANES, degenerate: str = "drop",
+                 image_reader: Callable[[Path], np.ndarray] | None = None):
         if isinstance(scenes, (str, Path, Scene)):
             scenes = [scenes]
         if not scenes:
@@ -86,6 +90,7 @@ class SceneDataset(Dataset):
         self.plan_kw = dict(max_size=max_size, multiple=multiple, fit=fit, anchor=anchor)
         self.plans = [plan_image(s.image_size, **self.plan_kw) for s in self.scenes]
         self.load_gt = load_gt
+        self.image_reader = image_reader
         self.mask_threshold = mask_threshold
         self.sampling = SourceSampling(src_sampling, src_pool, seed)
         self.num_src = num_src
@@ -139,7 +144,7 @@ class SceneDataset(Dataset):
         cam = views[0].camera
         return build_item([v.image for v in views], [v.camera.K for v in views], [v.camera.E for v in views],
                           (cam.depth_min, cam.depth_max), view_id=ref, scene=scene.name, plan_kw=self.plan_kw,
-                          depth=depth, mask=mask, plan=self.plans[k])
+                          depth=depth, mask=mask, plan=self.plans[k], read=self.image_reader)
 
 
 def _zeros(hw):

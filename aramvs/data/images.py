@@ -39,10 +39,12 @@ def _decode(path: Path, flags: int, what: str) -> np.ndarray:
 
 
 def _unit(img: np.ndarray) -> np.ndarray:
-    if img.dtype == np.uint8:
-        return img.astype(np.float32) / 255.0
-    if img.dtype == np.uint16:
-        return img.astype(np.float32) / 65535.0
+    """float32 in [0, 1]; the integer scales divided in place (the same values as
+    ``img.astype(np.float32) / 255.0``, one array fewer)."""
+    if img.dtype in (np.uint8, np.uint16):
+        f = img.astype(np.float32)
+        f /= 255.0 if img.dtype == np.uint8 else 65535.0
+        return f
     return np.clip(img.astype(np.float32), 0.0, 1.0)
 
 
@@ -59,7 +61,9 @@ def read_image(path: str | Path) -> np.ndarray:
     path = Path(path)
     flags = cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION
     img = _decode(path, flags, "image")
-    return np.ascontiguousarray(_unit(img)[..., ::-1])
+    # BGR -> RGB on the stored integers (a quarter of the bytes of the float image)
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 and img.shape[2] == 3 else img[..., ::-1]
+    return np.ascontiguousarray(_unit(img))
 
 
 def read_mask(path: str | Path, threshold: float = 127.0) -> np.ndarray:
@@ -143,10 +147,29 @@ class ImagePlan:
         """[H, W, C] image -> [h, w, C]: area filter when shrinking, bilinear when enlarging
         (both use the pixel-centre convention of ``resize_intrinsics``)."""
         self._check(img, "image")
-        if self.resized_hw != self.in_hw:
-            shrink = self.resized_hw[0] * self.resized_hw[1] < self.in_hw[0] * self.in_hw[1]
-            img = cv2.resize(img, self.resized_hw[::-1], interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        return self._window(img)
+        return self._window(self._resized(img))
+
+    def _resized(self, img: np.ndarray) -> np.ndarray:
+        if self.resized_hw == self.in_hw:
+            return img
+        shrink = self.resized_hw[0] * self.resized_hw[1] < self.in_hw[0] * self.in_hw[1]
+        return cv2.resize(img, self.resized_hw[::-1], interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+    def stack_chw(self, imgs) -> np.ndarray:
+        """[H, W, C] images -> one [N, C, h, w] array, the same values as stacking
+        :meth:`image` of each and moving the channels first, written straight into the
+        result (one copy per image instead of three)."""
+        imgs = list(imgs)
+        for img in imgs:
+            self._check(img, "image")
+        C = imgs[0].shape[2] if imgs and imgs[0].ndim == 3 else 1
+        out = np.zeros((len(imgs), C) + tuple(self.out_hw), imgs[0].dtype if imgs else np.float32)
+        ys, xs = self.valid_window
+        src = (slice(ys.start + self.y0, ys.stop + self.y0), slice(xs.start + self.x0, xs.stop + self.x0))
+        for n, img in enumerate(imgs):
+            win = self._resized(img)[src]
+            out[n][:, ys, xs] = win.reshape(win.shape[:2] + (C,)).transpose(2, 0, 1)
+        return out
 
     def nearest(self, a: np.ndarray) -> np.ndarray:
         """[H, W] depth or mask -> [h, w] by nearest neighbour: output pixel i takes the input

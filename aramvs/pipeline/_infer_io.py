@@ -13,11 +13,49 @@ left running when the loop ends or fails.
 """
 from __future__ import annotations
 
-from collections import deque
+import threading
+from collections import OrderedDict, deque
 from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
+import numpy as np
+
 from aramvs.errors import AramvsError
+
+
+class ImageCache:
+    """``read(path)`` keeping the last ``capacity`` images (least recently used out).
+
+    The references of a scene share most of their images (a view is the source of its
+    neighbours), so inference through the cache decodes each image about once instead of
+    once per reference using it. Thread-safe; the arrays returned are shared and
+    read-only.
+    """
+
+    def __init__(self, read: Callable[[Path], np.ndarray], capacity: int):
+        self._read = read
+        self.capacity = max(1, int(capacity))
+        self._lock = threading.Lock()
+        self._images: OrderedDict[str, np.ndarray] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def __call__(self, path: Path) -> np.ndarray:
+        key = str(path)
+        with self._lock:
+            if key in self._images:
+                self._images.move_to_end(key)
+                self.hits += 1
+                return self._images[key]
+        img = self._read(path)  # outside the lock: another thread may read another image
+        img.setflags(write=False)
+        with self._lock:
+            self.misses += 1
+            self._images[key] = img
+            self._images.move_to_end(key)
+            while len(self._images) > self.capacity:
+                self._images.popitem(last=False)
+        return img
 
 
 class Prefetcher:

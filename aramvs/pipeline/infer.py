@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
-from aramvs.pipeline._infer_io import Prefetcher, Writer
+from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,9 @@ class InferConfig:
             reads the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
             writes in the calling thread, one view after the other. The files are the same
             either way.
+        image_cache_mib: decoded images kept for the next references (each image of a
+            scene is then read about once, not once per reference that uses it); at least
+            two references' images are kept whatever the size.
     """
 
     num_src: int = 4
@@ -60,6 +63,7 @@ class InferConfig:
     memory_fraction: float = 0.9
     views: tuple[int, ...] | None = None
     io_threads: int = 2
+    image_cache_mib: int = 1024
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -70,6 +74,9 @@ class InferConfig:
             raise ConfigError(f"infer: amp must be 'off' or 'bf16', got {self.amp!r}")
         if isinstance(self.io_threads, bool) or not isinstance(self.io_threads, int) or self.io_threads < 0:
             raise ConfigError(f"infer: io_threads must be an integer >= 0, got {self.io_threads!r}")
+        if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
+                or self.image_cache_mib < 0:
+            raise ConfigError(f"infer: image_cache_mib must be an integer >= 0, got {self.image_cache_mib!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -237,8 +244,15 @@ def _open_scene(scene_dir: Path, out: Path, config: InferConfig, multiple: int =
 
     if out.resolve() == scene_dir.resolve():
         raise ConfigError(f"infer: the output folder {out} must not be the scene folder (nothing of the input is overwritten)")
-    return SceneDataset(scene_dir, num_src=config.num_src, allow_fewer=True, max_size=config.max_size, load_gt=False,
-                        multiple=multiple)
+    from aramvs.data.images import read_image
+
+    cache = ImageCache(read_image, capacity=1)
+    ds = SceneDataset(scene_dir, num_src=config.num_src, allow_fewer=True, max_size=config.max_size, load_gt=False,
+                      multiple=multiple, image_reader=cache)
+    H, W = ds.scenes[0].image_size
+    # at least two references' views; up to image_cache_mib of decoded float32 images
+    cache.capacity = max(2 * (config.num_src + 1), (config.image_cache_mib << 20) // (12 * H * W))
+    return ds
 
 
 def _prepare_output(out: Path, scene_dir: Path, scene, mcfg, config: InferConfig, model_id, rank: int) -> None:

@@ -138,6 +138,18 @@ def to_uint8_image(image) -> np.ndarray:
         a = np.repeat(a[..., None], 3, axis=2)
     if a.ndim != 3 or a.shape[2] != 3:
         raise ConfigError(f"image must be [H, W, 3], [3, H, W] or [H, W], got {a.shape}")
+    if a.dtype == np.float32 and a.ndim == 3:
+        # float32 in one buffer, the same bytes as the float64 path below: x * 255 rounded
+        # to float32 lies on the same side of every k + 0.5 as in float64 unless it lands
+        # on it exactly; those few pixels are redone in float64
+        b = np.clip(a, 0.0, 1.0)
+        np.nan_to_num(b, copy=False, nan=0.0)
+        b *= 255
+        half = (b - np.floor(b)) == 0.5
+        np.rint(b, out=b)
+        if half.any():
+            b[half] = np.round(np.clip(a[half].astype(np.float64), 0.0, 1.0) * 255)
+        return b.astype(np.uint8)
     if a.dtype != np.uint8:
         a = np.round(np.clip(np.nan_to_num(a.astype(np.float64)), 0.0, 1.0) * 255).astype(np.uint8)
     return np.ascontiguousarray(a)
