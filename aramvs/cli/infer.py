@@ -37,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", default=None, help="only these reference views, e.g. 0,1,5 or 0-9 (default: all)")
     p.add_argument("--amp", choices=("off", "bf16"), default="off", help="bf16 autocast on CUDA")
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
-    p.add_argument("--io-threads", type=int, default=2,
+    p.add_argument("--io-threads", type=int, default=None,
                    help="threads writing finished views while the next runs (one more reads ahead); "
-                        "0: read, compute and write one after the other (default 2)")
+                        "0: read, compute and write one after the other (default: 2 on CUDA, 0 on the CPU)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 

@@ -48,8 +48,9 @@ class InferConfig:
         views: only these reference views (None: all).
         io_threads: threads that write finished views in the background, beside one that
             reads the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
-            writes in the calling thread, one view after the other. The files are the same
-            either way.
+            writes in the calling thread, one view after the other. None (default): 2 on
+            CUDA, 0 on the CPU, where the network already keeps every core busy and the
+            threads slowed it (bench/RESULTS.md). The files are the same either way.
         image_cache_mib: decoded images kept for the next references (each image of a
             scene is then read about once, not once per reference that uses it); at least
             two references' images are kept whatever the size.
@@ -62,7 +63,7 @@ class InferConfig:
     amp: str = "off"
     memory_fraction: float = 0.9
     views: tuple[int, ...] | None = None
-    io_threads: int = 2
+    io_threads: int | None = None
     image_cache_mib: int = 1024
 
     def __post_init__(self):
@@ -72,7 +73,8 @@ class InferConfig:
             raise ConfigError(f"infer: confidence must be 'final' or 'stage1', got {self.confidence!r}")
         if self.amp not in ("off", "bf16"):
             raise ConfigError(f"infer: amp must be 'off' or 'bf16', got {self.amp!r}")
-        if isinstance(self.io_threads, bool) or not isinstance(self.io_threads, int) or self.io_threads < 0:
+        if self.io_threads is not None and (isinstance(self.io_threads, bool) or not isinstance(self.io_threads, int)
+                                            or self.io_threads < 0):
             raise ConfigError(f"infer: io_threads must be an integer >= 0, got {self.io_threads!r}")
         if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
                 or self.image_cache_mib < 0:
@@ -185,8 +187,9 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
-    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=2 if config.io_threads else 0)
-    writer = Writer(config.io_threads, depth=2 * config.io_threads)
+    threads = config.io_threads if config.io_threads is not None else (2 if device.type == "cuda" else 0)
+    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=2 if threads else 0)
+    writer = Writer(threads, depth=2 * threads)
     try:
         for i, item in reader:
             _, vid, srcs = ds.items[i]

@@ -1,0 +1,95 @@
+"""What `aramvs infer` spends on the disk per view, next to the network: the time the I/O
+threads (``--io-threads``) have to hide.
+
+Per reference view of a real scene: reading its images (decode, resize, pad: the dataset
+item, 1 + N views), and writing its outputs (cams, image PNG, depth / confidence PNG
+previews, the two PFM maps), measured apart in the calling thread; then the whole
+`infer_scene` with the reading and writing overlapped (``io_threads`` 2) and without (0),
+the network included, in the same run. Prints a table with the device.
+
+  python -m bench.bench_infer_io ../shared/data/dtu_scan24 --num-src 6 --views 8
+  python -m bench.bench_infer_io ../shared/data/dtu_scan24_640x512 --num-src 4 --views 8 --infer
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from aramvs.bench.harness import device_name
+
+
+def _median_ms(fn, reps: int) -> float:
+    t = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        t.append(1000 * (time.perf_counter() - t0))
+    return statistics.median(t)
+
+
+def main(argv=None) -> int:
+    from aramvs.data.datasets import SceneDataset
+    from aramvs.pipeline.infer import InferConfig, _view_arrays, _write_view, infer_scene
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scene", help="an MVSNet-layout scene (images/, cams/, pair.txt)")
+    ap.add_argument("--num-src", type=int, default=6)
+    ap.add_argument("--max-size", type=int, default=None)
+    ap.add_argument("--views", type=int, default=8, help="reference views measured (the first ones)")
+    ap.add_argument("--infer", action="store_true",
+                    help="also run infer_scene with the bundled model, io_threads 2 and 0 (slow on a CPU)")
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--backend", default="auto")
+    args = ap.parse_args(argv)
+    dev = torch.device(args.device)
+    ds = SceneDataset(args.scene, num_src=args.num_src, allow_fewer=True, max_size=args.max_size, load_gt=False,
+                      multiple=64)
+    n = min(args.views, len(ds))
+    rows = []
+    rows.append(("read a view's images (decode, resize, pad)", _median_ms(lambda: [ds[i] for i in range(n)], 3) / n))
+    item = ds[0]
+    _, H, W = item["images"].shape[1:]
+    g = np.random.default_rng(0)
+    res = {"depth": torch.from_numpy(g.uniform(500, 900, (1, H, W)).astype(np.float32)),
+           "confidence": torch.from_numpy(g.uniform(0, 1, (1, H, W)).astype(np.float32))}
+    cam = ds.scenes[0].views[ds.items[0][1]].camera
+    with tempfile.TemporaryDirectory() as tmp:
+        for previews in (True, False):
+            cfg = InferConfig(num_src=args.num_src, previews=previews)
+            out = Path(tmp) / f"w{int(previews)}"
+            for sub in ("depth_est", "confidence", "cams", "images"):
+                (out / sub).mkdir(parents=True)
+            arrays = _view_arrays(item, ds.plan(0), res, cfg)
+            what = "write a view's files" + (" (with the PNG previews)" if previews else " (no previews)")
+            rows.append((what, _median_ms(lambda: _write_view(out, 0, arrays, cam, cfg), 5)))
+        if args.infer:
+            from aramvs.cli.infer import load_model
+
+            model, ckpt = load_model("bundled", args.backend)
+            views = tuple(ds.items[i][1] for i in range(n))
+            for io in (2, 0):
+                cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, views=views, io_threads=io)
+                out = Path(tmp) / f"infer{io}"
+                t0 = time.perf_counter()
+                recs = infer_scene(args.scene, model, out, cfg, device=dev, progress=False, model_id=ckpt["_sha256"])
+                wall = 1000 * (time.perf_counter() - t0) / n
+                net = statistics.median(1000 * r["seconds"] for r in recs)
+                rows.append((f"infer_scene, io_threads {io}: whole call a view (network median {net:.0f})", wall))
+    print(f"device: {device_name(dev)}; torch {torch.__version__}; date {date.today()}")
+    print(f"scene {args.scene}: {n} reference views at {W}x{H}, 1 + {args.num_src} views each")
+    print("| what | ms a view |\n|---|---|")
+    for what, ms in rows:
+        print(f"| {what} | {ms:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
