@@ -83,6 +83,16 @@ class TestReadImage:
         assert img.shape == (5, 6, 3)
         np.testing.assert_allclose(img[..., 1], g / 255.0, atol=1e-7)
 
+    @pytest.mark.parametrize("dtype, scale", [(np.uint8, 255.0), (np.uint16, 65535.0)])
+    def test_values_exactly_the_float32_quotient(self, tmp_path, rng, dtype, scale):
+        """The same float32 values as ``astype(float32) / scale`` of the RGB image (what
+        the data sets produced before the conversion moved after BGR -> RGB)."""
+        bgr = rng.integers(0, np.iinfo(dtype).max + 1, (31, 17, 3), dtype=dtype)
+        cv2.imwrite(str(tmp_path / "a.png"), bgr)
+        img = read_image(tmp_path / "a.png")
+        assert img.flags.c_contiguous and img.dtype == np.float32
+        assert np.array_equal(img, np.ascontiguousarray(bgr.astype(np.float32)[..., ::-1] / scale))
+
     def test_corrupt(self, tmp_path, rng):
         data = bytearray(encode(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8)))
         data[40:60] = b"\0" * 20  # break the pixel data, keep header and IEND
@@ -189,6 +199,22 @@ class TestImagePlan:
         assert m.dtype == bool and not m[:ys.start].any()
         with pytest.raises(ValueError, match="plan is for"):
             plan.nearest(np.zeros((3, 3)))
+
+    @pytest.mark.parametrize("kw", [dict(multiple=16), dict(multiple=1), dict(max_size=40, multiple=16),
+                                    dict(max_size=40, multiple=16, fit="crop", anchor="centre"),
+                                    dict(max_size=90, multiple=32, anchor="centre"),
+                                    dict(multiple=32, fit="crop")])
+    @pytest.mark.parametrize("channels", [3, 0])
+    def test_stack_chw_is_stacking_image(self, rng, kw, channels):
+        shape = (45, 70, 3) if channels else (45, 70)
+        imgs = [rng.uniform(0, 1, shape).astype(np.float32) for _ in range(3)]
+        plan = plan_image((45, 70), **kw)
+        want = np.stack([plan.image(im) for im in imgs])
+        want = want.transpose(0, 3, 1, 2) if channels else want[:, None]
+        got = plan.stack_chw(imgs)
+        assert got.shape == want.shape and got.flags.c_contiguous and np.array_equal(got, want)
+        with pytest.raises(ValueError, match="plan is for"):
+            plan.stack_chw([np.zeros((3, 3, 3), np.float32)])
 
     def test_direct_construction(self):
         p = ImagePlan(in_hw=(4, 4), resized_hw=(4, 4), y0=-1, x0=1, out_hw=(4, 4))

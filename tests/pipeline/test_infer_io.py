@@ -12,7 +12,55 @@ import torch
 from aramvs.checkpoint import save_checkpoint
 from aramvs.cli.main import main as cli
 from aramvs.errors import AramvsError, ConfigError
-from aramvs.pipeline._infer_io import Prefetcher, WriteError, Writer
+from aramvs.pipeline._infer_io import ImageCache, Prefetcher, WriteError, Writer
+
+
+class TestImageCache:
+    def test_reads_each_path_once_while_it_fits(self):
+        reads = []
+
+        def read(path):
+            reads.append(path)
+            return np.full((2, 2, 3), len(reads), np.float32)
+
+        c = ImageCache(read, capacity=2)
+        a = c("a")
+        assert c("a") is a and c("b") is not a
+        assert c("a") is a  # "a" used last: "b" is the one to go
+        c("c")
+        assert reads == ["a", "b", "c"] and (c.hits, c.misses) == (2, 3)
+        c("b")
+        assert reads[-1] == "b" and c.misses == 4
+        with pytest.raises(ValueError):
+            a[0, 0, 0] = 5  # shared, so read-only
+
+    def test_an_error_is_not_cached(self):
+        calls = []
+
+        def read(path):
+            calls.append(path)
+            raise OSError("gone")
+
+        c = ImageCache(read, capacity=4)
+        for _ in range(2):
+            with pytest.raises(OSError):
+                c("x")
+        assert calls == ["x", "x"]
+
+    def test_threads_get_the_right_images(self):
+        c = ImageCache(lambda p: np.full((4, 4, 3), float(p), np.float32), capacity=5)
+        bad = []
+
+        def worker(seed):
+            g = np.random.default_rng(seed)
+            for p in g.integers(0, 12, 300):
+                if c(str(p))[0, 0, 0] != p:
+                    bad.append(p)
+
+        ts = [threading.Thread(target=worker, args=(s,)) for s in range(4)]
+        [t.start() for t in ts]
+        [t.join() for t in ts]
+        assert not bad and c.hits + c.misses == 1200
 
 
 class TestPrefetcher:
@@ -203,6 +251,18 @@ class TestInferIOThreads:
 
         with pytest.raises(ConfigError, match="io_threads"):
             InferConfig(io_threads=bad)
+        with pytest.raises(ConfigError, match="image_cache_mib"):
+            InferConfig(image_cache_mib=bad)
+
+    def test_every_image_read_once_with_the_cache(self, scene):
+        from aramvs.pipeline.infer import InferConfig, _open_scene
+
+        ds = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2))
+        for i in range(len(ds)):
+            ds[i]
+        assert ds.image_reader.misses == len(ds.scenes[0].views)
+        tiny = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2, image_cache_mib=0))
+        assert tiny.image_reader.capacity == 2 * 3  # two references' views whatever the budget
 
     def test_depth_maps_are_what_the_network_gave(self, scene, ckpt, tmp_path):
         """The host arrays handed to the writer threads are copies cut to the valid window,

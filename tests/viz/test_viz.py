@@ -72,6 +72,18 @@ class TestColorizeError:
 
 
 class TestToUint8Image:
+    def test_float32_gives_the_float64_rounding(self):
+        """The float32 path rounds every value as the float64 formula does, halfway points
+        (k + 0.5) / 255 and their float32 neighbours included."""
+        k = np.arange(256, dtype=np.float64)
+        v = np.concatenate([k / 255, (k + 0.5) / 255, RNG.uniform(-0.5, 1.5, 30000)]).astype(np.float32)
+        up, down = np.nextafter(v, np.float32(2)), np.nextafter(v, np.float32(-2))
+        v = np.concatenate([v, up, down, np.nextafter(up, np.float32(2)), np.nextafter(down, np.float32(-2)),
+                            np.array([np.nan, np.inf, -np.inf, 0.0, 1.0, -0.0], np.float32)])
+        a = v[:v.size // 3 * 3].reshape(-1, 1, 3)
+        want = np.round(np.clip(np.nan_to_num(a.astype(np.float64)), 0.0, 1.0) * 255).astype(np.uint8)
+        assert np.array_equal(to_uint8_image(a), want)
+
     def test_layouts(self):
         chw = torch.rand(3, 5, 7)
         out = to_uint8_image(chw)
