@@ -33,3 +33,24 @@ def scene_pair(root: Path, config) -> tuple[Path, Path]:
         shutil.copytree(gt / name, nd / name)
     shutil.copy(gt / "pair.txt", nd / "pair.txt")
     return gt, nd
+
+
+def tiny_scene(root: Path, *, seed: int, num_views: int) -> Path:
+    """The synthetic "tiny" preset rendered into ``root/tiny``."""
+    from aramvs.synth import generate_scene, preset
+
+    return generate_scene(preset("tiny", seed=seed, num_views=num_views), root / "tiny", progress=False)
+
+
+def random_checkpoint(path: Path, *, seed: int) -> Path:
+    """A checkpoint of a randomly initialised small network (planes 8, 8, 4, 4) at ``path``."""
+    import torch
+
+    from aramvs.checkpoint import save_checkpoint
+    from aramvs.model import ARAIMVSNet, ModelConfig
+
+    torch.manual_seed(seed)
+    model = ARAIMVSNet(ModelConfig(num_planes=(8, 8, 4, 4)))
+    save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(), "step": 0,
+                           "epoch": 0, "epoch_samples": 0, "meta": {"summary": "random init (tests)"}})
+    return path

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from aramvs.checkpoint import save_checkpoint
 from aramvs.cli.main import main as cli
 from aramvs.errors import AramvsError, ConfigError
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, WriteError, Writer
@@ -166,25 +165,6 @@ class TestWriter:
 
 # ---- through infer_scene and the CLI ---------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    from aramvs.synth import generate_scene, preset
-
-    return generate_scene(preset("tiny", seed=12, num_views=5), tmp_path_factory.mktemp("s") / "tiny", progress=False)
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from aramvs.model import ARAIMVSNet, ModelConfig
-
-    torch.manual_seed(1)
-    model = ARAIMVSNet(ModelConfig(num_planes=(8, 8, 4, 4)))
-    path = tmp_path_factory.mktemp("ck") / "tiny.pt"
-    save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(), "step": 0,
-                           "epoch": 0, "epoch_samples": 0, "meta": {"summary": "random init (tests)"}})
-    return path
-
-
 ARGS = ["--num-src", "2", "--no-progress", "--device", "cpu"]
 
 
@@ -203,10 +183,10 @@ class TestInferIOThreads:
             printed = capsys.readouterr().out
             assert "end to end" in printed and "ms a view" in printed
         a, b = _files(outs[0]), _files(outs[3])
-        assert len([k for k in a if k.endswith(".pfm")]) == 10
+        assert len([k for k in a if k.endswith(".pfm")]) == 12
         assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
         logged = [line for line in (outs[3] / "infer_log.jsonl").read_text().splitlines() if line]
-        assert len(logged) == 5
+        assert len(logged) == 6
 
     def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
                                                                        capsys):

@@ -10,32 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from aramvs.checkpoint import save_checkpoint
 from aramvs.cli.main import main as cli
 from aramvs.data.pfm import read_pfm
 
 from _pipelinefixtures import exact_depth_folder
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    from aramvs.synth import generate_scene, preset
-
-    return generate_scene(preset("tiny", seed=11, num_views=6), tmp_path_factory.mktemp("s") / "tiny", progress=False)
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from aramvs.model import ARAIMVSNet, ModelConfig
-
-    torch.manual_seed(0)
-    model = ARAIMVSNet(ModelConfig(num_planes=(8, 8, 4, 4)))
-    path = tmp_path_factory.mktemp("ck") / "tiny.pt"
-    save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(), "step": 0,
-                           "epoch": 0, "epoch_samples": 0, "meta": {"summary": "random init (tests)"}})
-    return path
 
 
 def _maps(out: Path) -> dict[str, np.ndarray]:
