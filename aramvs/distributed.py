@@ -103,7 +103,17 @@ def teardown(info: DistInfo) -> None:
     """Leave the process group together: a barrier first, so that no rank destroys its
     group (closing its gloo pairs) while another still has work in flight on them; a rank
     that exits early can make a slower peer's gloo thread abort the process at exit
-    ("terminate called without an active exception", seen under load in CI)."""
+    ("terminate called without an active exception", seen under load in CI).
+
+    The barrier alone still let that happen under load (CI, 2026-12-21): a rank can leave a
+    gloo barrier while the last message of its peer's barrier is still on the wire. So each
+    rank also marks itself done in the rendezvous store (TCP, not the gloo pairs) and waits
+    for every other rank's mark: once all marks are there, no gloo operation is in flight
+    on any rank, and the groups are destroyed with idle pairs."""
     if info.enabled and dist.is_initialized():
         dist.barrier()
+        store = getattr(dist.distributed_c10d, "_get_default_store", lambda: None)()
+        if store is not None:
+            store.set(f"aramvs/teardown/{info.rank}", "1")
+            store.wait([f"aramvs/teardown/{r}" for r in range(info.world_size)])
         dist.destroy_process_group()
