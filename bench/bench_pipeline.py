@@ -6,13 +6,22 @@ is 0.61 s and 5386 MB per view at 1280x960 with 7 views on an RTX 2080 Ti class 
 
   python -m bench.bench_pipeline --device cuda
   python -m bench.bench_pipeline --device cpu --infer 640x512:3 --train 320x256:3
+  python -m bench.bench_pipeline --device cuda --amp off,bf16 --train-batch 4 --json r.json
+
+Every (AMP, backend) pair runs in the same process, so the warp/torch ratios of the table
+compare like with like; --json writes the bench/results/ record (card, driver, torch and
+warp versions, commit, rows of what / backend / amp / ms / peak_mib).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import subprocess
 import sys
+from contextlib import nullcontext
 from datetime import date
+from pathlib import Path
 
 import torch
 
@@ -49,6 +58,37 @@ def _size(spec: str):
     return h, w, int(n)
 
 
+def _autocast(amp: str, dev: torch.device):
+    if amp == "off":
+        return nullcontext()
+    if dev.type != "cuda":
+        raise SystemExit(f"--amp {amp}: bf16 autocast is for CUDA devices, not {dev}")
+    return torch.autocast("cuda", dtype=torch.bfloat16)
+
+
+def _versions(dev: torch.device) -> dict:
+    info = {"date": str(date.today()), "card": device_name(dev), "torch": torch.__version__}
+    try:
+        import warp
+
+        info["warp"] = warp.__version__
+    except ImportError:
+        info["warp"] = None
+    if dev.type == "cuda":
+        try:
+            info["driver"] = subprocess.run(
+                ["nvidia-smi", "--query-gpu=driver_version", "--format=csv,noheader"],
+                capture_output=True, text=True, timeout=30).stdout.strip().splitlines()[0]
+        except (OSError, IndexError, subprocess.SubprocessError):
+            info["driver"] = None
+    try:
+        info["commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                        text=True, timeout=30, cwd=Path(__file__).parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        info["commit"] = None
+    return info
+
+
 def main(argv=None) -> int:
     from aramvs.model import ARAIMVSNet, ModelConfig, mvs_loss
 
@@ -60,7 +100,13 @@ def main(argv=None) -> int:
     ap.add_argument("--train-batch", default="1,2")
     ap.add_argument("--backends", default="torch,warp")
     ap.add_argument("--reps", type=int, default=0)
+    ap.add_argument("--amp", default="off", help="comma list of off,bf16 (bf16 autocast: CUDA only)")
+    ap.add_argument("--json", type=Path, default=None, help="also write the rows as a bench/results JSON")
     args = ap.parse_args(argv)
+    amps = [a.strip() for a in args.amp.split(",") if a.strip()]
+    bad = [a for a in amps if a not in ("off", "bf16")]
+    if bad or not amps:
+        ap.error(f"--amp: expected a comma list of off,bf16, got {args.amp!r}")
     dev = torch.device(args.device)
     reps = args.reps or (10 if dev.type == "cuda" else 2)
     rows = []
@@ -69,45 +115,59 @@ def main(argv=None) -> int:
     if args.infer:
         H, W, N = _size(args.infer)
         planes = tuple(int(x) for x in args.infer_planes.split(","))
-        for backend in args.backends.split(","):
-            model = ARAIMVSNet(ModelConfig(num_planes=planes), backend=backend).to(dev).eval()
-            inp = arc_views(1, N, H, W, device=dev)
-            with torch.no_grad():
-                model(*inp)
-                with PeakMemory(dev) as pm:
+        for amp in amps:
+            for backend in args.backends.split(","):
+                model = ARAIMVSNet(ModelConfig(num_planes=planes), backend=backend).to(dev).eval()
+                inp = arc_views(1, N, H, W, device=dev)
+                with torch.no_grad(), _autocast(amp, dev):
                     model(*inp)
-                ms, _ = time_ms(lambda: model(*inp), dev, reps=reps, warmup=1)
-            rows.append((f"infer {W}x{H} N={N} planes {planes}", backend, ms, pm.mb))
-            print(rows[-1], file=sys.stderr, flush=True)
-            del model, inp
+                    with PeakMemory(dev) as pm:
+                        model(*inp)
+                    ms, _ = time_ms(lambda: model(*inp), dev, reps=reps, warmup=1)
+                rows.append((f"infer {W}x{H} N={N} planes {planes}", backend, amp, ms, pm.mb))
+                print(rows[-1], file=sys.stderr, flush=True)
+                del model, inp
     if args.train:
         H, W, N = _size(args.train)
-        for B in (int(b) for b in args.train_batch.split(",")):
-            for backend in args.backends.split(","):
-                torch.manual_seed(0)
-                model = ARAIMVSNet(ModelConfig(), backend=backend).to(dev).train()
-                opt = torch.optim.RMSprop(model.parameters(), lr=6e-4, weight_decay=1e-3)
-                inp = arc_views(B, N, H, W, device=dev)
-                gt = torch.full((B, H, W), 600.0, device=dev)
+        for B, amp, backend in ((int(b), a, k) for b in args.train_batch.split(",") for a in amps
+                                for k in args.backends.split(",")):
+            torch.manual_seed(0)
+            model = ARAIMVSNet(ModelConfig(), backend=backend).to(dev).train()
+            opt = torch.optim.RMSprop(model.parameters(), lr=6e-4, weight_decay=1e-3)
+            inp = arc_views(B, N, H, W, device=dev)
+            gt = torch.full((B, H, W), 600.0, device=dev)
 
-                def step():
+            def step():
+                with _autocast(amp, dev):
                     out = model(*inp)
                     loss, _ = mvs_loss(out, gt, None, model.config)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
 
+            step()
+            with PeakMemory(dev) as pm:
                 step()
-                with PeakMemory(dev) as pm:
-                    step()
-                ms, _ = time_ms(step, dev, reps=reps, warmup=1)
-                rows.append((f"train step {W}x{H} N={N} B={B} planes (16,48,16,8)", backend, ms, pm.mb))
-                print(rows[-1], file=sys.stderr, flush=True)
-                del model, opt, inp
+            ms, _ = time_ms(step, dev, reps=reps, warmup=1)
+            rows.append((f"train step {W}x{H} N={N} B={B} planes (16,48,16,8)", backend, amp, ms, pm.mb))
+            print(rows[-1], file=sys.stderr, flush=True)
+            del model, opt, inp
     print(f"device: {device_name(dev)}; torch {torch.__version__}; date {date.today()}")
-    print("| what | backend | ms | peak MiB |\n|---|---|---|---|")
-    for what, b, ms, mb in rows:
-        print(f"| {what} | {b} | {ms:.1f} | {mb:.0f} |")
+    torch_ms = {(w, a): ms for w, b, a, ms, _ in rows if b == "torch"}
+    print("| what | backend | amp | ms | peak MiB | torch/this |\n|---|---|---|---|---|---|")
+    for what, b, a, ms, mb in rows:
+        ref = torch_ms.get((what, a))
+        ratio = f"{ref / ms:.2f}x" if ref else "-"
+        print(f"| {what} | {b} | {a} | {ms:.1f} | {mb:.0f} | {ratio} |")
+    if args.json:
+        rec = _versions(dev)
+        rec["source"] = "python -m bench.bench_pipeline " + " ".join(argv if argv is not None else sys.argv[1:])
+        rec["rows"] = [{"what": w, "backend": b, "amp": a, "ms": round(ms, 2), "peak_mib": round(mb)}
+                       for w, b, a, ms, mb in rows]
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+        tmp.write_text(json.dumps(rec, indent=1) + "\n")
+        tmp.replace(args.json)
     return 0
 
 

@@ -15,7 +15,7 @@
 # adapted.pt not); the whole command's time is printed beside it.
 set -uo pipefail
 scene=$1; steps=$2; shift 2
-export PYTHONPATH=$PWD PYTHONUNBUFFERED=1
+export PYTHONPATH=${PYTHONPATH:+$PYTHONPATH:}$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}
 work=/tmp/adapt_time
 mkdir -p "$work" "$out"
@@ -25,7 +25,7 @@ for size in "$@"; do
   rm -rf "$d"
   t0=$(date +%s.%N)
   python3 -m aramvs.cli.main adapt "$scene" --out "$d" --steps "$steps" --max-size "$size" \
-    --backend torch --no-progress ${ADAPT_ARGS:-} > "$work/stdout_$size.log" 2>&1
+    --backend "${BACKEND:-torch}" --no-progress ${ADAPT_ARGS:-} > "$work/stdout_$size.log" 2>&1
   rc=$?
   t1=$(date +%s.%N)
   mkdir -p "$d" && mv "$work/stdout_$size.log" "$d/stdout.log"

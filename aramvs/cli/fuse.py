@@ -73,4 +73,8 @@ def run(args) -> int:
                         overwrite=args.overwrite)
     print(counts_table(cloud))
     print(f"wrote {len(cloud.points)} points to {args.out}")
+    t = cloud.seconds
+    if t:
+        print(f"fusion of {len(cloud.view_ids)} views on {dev}: {t['fuse']:.2f} s "
+              f"(reading the maps and images {t['read']:.2f} s, writing masks and PLY {t['write']:.2f} s)")
     return 0

@@ -11,7 +11,8 @@ import os
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,9 @@ class FusedCloud:
     colors: np.ndarray  # [P, 3] uint8
     view_ids: list[int]
     counts: list[dict]  # per view: view, photometric, geometric, final
+    #: wall seconds of the parts: "read" (maps, cameras, images to the device), "fuse" (the
+    #: fusion op, synchronised), "write" (masks and PLY)
+    seconds: dict = field(default_factory=dict)
 
 
 #: Depth / confidence maps are named by view id; anything else (e.g. a temporary file left by
@@ -128,16 +132,32 @@ def fuse_depth_folder(depth_dir: Path, config, *, scene_dir: Path | None = None,
         (ids, extrinsics, result): the view ids in order, their world-to-camera E [N, 4, 4]
         (float64 numpy) and the :class:`~aramvs.ops.fusion.FusionResult` on ``device``.
     """
+    ids, Es, res, _ = _fuse_depth_folder_timed(depth_dir, config, scene_dir=scene_dir, device=device,
+                                               backend=backend, progress=progress)
+    return ids, Es, res
+
+
+def _sync(dev: torch.device) -> None:
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
+def _fuse_depth_folder_timed(depth_dir: Path, config, *, scene_dir, device, backend, progress):
+    """:func:`fuse_depth_folder` plus wall seconds of reading and of the fusion op."""
     from aramvs.ops.fusion import fuse_depth_maps
 
-    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
     dev = torch.device(device)
-    res = fuse_depth_maps(
-        torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
-        torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
-        torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev),
-        sources, config, backend=backend, progress=progress)
-    return ids, np.stack(Es).astype(np.float64), res
+    t0 = time.perf_counter()
+    ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
+    tensors = (torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
+               torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
+               torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev))
+    _sync(dev)
+    t1 = time.perf_counter()
+    res = fuse_depth_maps(*tensors, sources, config, backend=backend, progress=progress)
+    _sync(dev)
+    t2 = time.perf_counter()
+    return ids, np.stack(Es).astype(np.float64), res, {"read": t1 - t0, "fuse": t2 - t1}
 
 
 def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scene_dir: str | Path | None = None,
@@ -174,8 +194,9 @@ def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scen
         if foreign:
             raise ConfigError(f"mask folder {mask_dir} holds other files ({foreign[:3]}); --overwrite only replaces "
                               f"a mask folder written by aramvs fuse; choose another --masks")
-    ids, _, res = fuse_depth_folder(depth_dir, config, scene_dir=scene_dir, device=device, backend=backend,
-                                    progress=progress)
+    ids, _, res, seconds = _fuse_depth_folder_timed(depth_dir, config, scene_dir=scene_dir, device=device,
+                                                    backend=backend, progress=progress)
+    t_write = time.perf_counter()
     points = res.points.cpu().numpy()
     colors = res.colors.cpu().numpy()
     masks = res.masks.cpu().numpy()
@@ -195,7 +216,8 @@ def fuse_folder(depth_dir: str | Path, out_ply: str | Path, config=None, *, scen
         if tmp.exists():
             shutil.rmtree(tmp)
     write_ply(out_ply, points, colors)
-    return FusedCloud(points, colors, ids, counts)
+    seconds["write"] = time.perf_counter() - t_write
+    return FusedCloud(points, colors, ids, counts, seconds)
 
 
 def counts_table(cloud: FusedCloud) -> str:

@@ -106,11 +106,12 @@ class TestInfer:
 
 
 class TestFuse:
-    def test_exact_depth_reproduces_the_surface(self, scene, tmp_path):
+    def test_exact_depth_reproduces_the_surface(self, scene, tmp_path, capsys):
         depth = exact_depth_folder(scene, tmp_path / "gtdepth")
         ply = tmp_path / "cloud.ply"
         assert cli(["fuse", str(scene), "--depth", str(depth), "--out", str(ply), "--no-progress",
                     "--min-views", "2"]) == 0
+        assert "fusion of 6 views on cpu" in capsys.readouterr().out
         import open3d as o3d
 
         pc = o3d.io.read_point_cloud(str(ply))
