@@ -54,3 +54,18 @@ def resolve(backend: str, device: torch.device, op: str) -> str:
             raise ConfigError(f"backend='warp' requested but Warp cannot run on {device} here "
                               f"(is warp-lang installed, with a {device.type} backend?); use backend='torch'")
     return backend
+
+
+def direct_call(*tensors: torch.Tensor) -> bool:
+    """True where a Warp op may call its implementation directly instead of through its
+    registered ``torch.library.custom_op``: nothing for autograd to record (grad mode off,
+    or no input requires grad) and no torch.compile tracing.
+
+    The result is the same function on the same inputs, but the custom-op dispatcher imports
+    ``torch._dynamo`` on its first call in a process: 3 s of the first inference view on the
+    2-core CPU and ~4.5 s on the H100 machine (bench/RESULTS.md, "Warp start-up"), paid by
+    every ``aramvs infer`` / ``fuse`` run. Training and compiled graphs keep the op.
+    """
+    if torch.compiler.is_compiling():
+        return False
+    return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))

@@ -19,6 +19,7 @@ from __future__ import annotations
 import torch
 
 from aramvs.kernels.constants import CHANNEL_BLOCK
+from aramvs.ops._backend import direct_call
 from aramvs.runtime import runtime
 
 # Kernel layout per device type, from bench/RESULTS.md; the runtime configuration's cv_layout
@@ -40,6 +41,8 @@ def cost_volume(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tens
     lay = layout(ref_feat.device)
     if lay == "planar":
         ref_feat, src_feats = ref_feat.contiguous(), src_feats.contiguous()
+    if direct_call(ref_feat, src_feats, rel, depth):
+        return _cost_volume_impl(ref_feat, src_feats, rel, depth, lay, channels_last)
     return torch.ops.aramvs.cost_volume(ref_feat, src_feats, rel, depth, lay, channels_last)
 
 
@@ -200,13 +203,17 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
 # ----------------------------------------------------------------------------- registration
 
 
-@torch.library.custom_op("aramvs::cost_volume", mutates_args=())
-def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
-                    layout: str, channels_last: bool = False) -> torch.Tensor:
+def _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last=False) -> torch.Tensor:
     if layout == "planar":
         out = _forward_planar(ref_feat, src_feats, rel, depth)
         return out.contiguous(memory_format=torch.channels_last_3d) if channels_last else out
     return _forward_vec4(ref_feat, src_feats, rel, depth, channels_last)
+
+
+@torch.library.custom_op("aramvs::cost_volume", mutates_args=())
+def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
+                    layout: str, channels_last: bool = False) -> torch.Tensor:
+    return _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last)
 
 
 @_cost_volume_op.register_fake

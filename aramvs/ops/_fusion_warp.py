@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import torch
 
+from aramvs.ops._backend import direct_call
+
 # Fewer image rows than this per CPU tile are not worth a thread of their own.
 MIN_TILE_ROWS = 16
 
 
 def fusion_consistency(depth, conf, K, Kinv, rel, rel_inv, cam_to_world, sources, n0: int, n1: int, **params):
     """Per-pixel flags [M, H, W] and points [M, H, W, 3] of references [n0, n1) (Warp)."""
+    if direct_call():  # no gradients flow through fusion; only torch.compile needs the op
+        return _launch_consistency(depth, conf, K, Kinv, rel, rel_inv, cam_to_world, sources, n0, n1, **params)
     return torch.ops.aramvs.fusion_consistency(depth, conf, K, Kinv, rel, rel_inv, cam_to_world, sources, n0, n1,
                                                **params)
 

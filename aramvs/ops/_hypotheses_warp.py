@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 
 from aramvs.ops import _hypotheses_torch as _ref
+from aramvs.ops._backend import direct_call
 
 # Fewer pixels than this per CPU tile are not worth a thread of their own.
 MIN_TILE_PIXELS = 4096
@@ -19,11 +20,15 @@ MIN_TILE_PIXELS = 4096
 def adia_hypotheses(depth: torch.Tensor, sigma: torch.Tensor, num_planes: int, zscore: bool,
                     authors: bool) -> torch.Tensor:
     """[B, D, H, W] ADIA planes through the registered custom op (differentiable)."""
+    if direct_call(depth, sigma):
+        return _adia_forward(depth, sigma, num_planes, zscore, authors)
     return torch.ops.aramvs.adia_hypotheses(depth, sigma, num_planes, zscore, authors)
 
 
 def depth_regression(prob: torch.Tensor, hyp: torch.Tensor, sigma_scale: float):
     """(depth, sigma, confidence), each [B, H, W], through the registered custom op."""
+    if direct_call(prob, hyp):
+        return _regression_forward(prob, hyp, sigma_scale)
     return torch.ops.aramvs.depth_regression(prob, hyp, sigma_scale)
 
 def _tiled(like: torch.Tensor, n_pixels: int, fn) -> None:
