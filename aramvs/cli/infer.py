@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
     p.add_argument("--io-threads", type=int, default=None,
                    help="threads writing finished views while the next runs (one more reads ahead); "
-                        "0: read, compute and write one after the other (default: 2 on CUDA, 0 on the CPU)")
+                        "0: read, compute and write one after the other (default: a quarter of the cores, 2 to 4, "
+                        "on CUDA; 0 on the CPU)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 

@@ -18,6 +18,7 @@ and writing overlap the network (``InferConfig.io_threads``).
 from __future__ import annotations
 
 import json
+import os
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -48,9 +49,10 @@ class InferConfig:
         views: only these reference views (None: all).
         io_threads: threads that write finished views in the background, beside one that
             reads the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
-            writes in the calling thread, one view after the other. None (default): 2 on
-            CUDA, 0 on the CPU, where the network already keeps every core busy and the
-            threads slowed it (bench/RESULTS.md). The files are the same either way.
+            writes in the calling thread, one view after the other. None (default):
+            :func:`default_io_threads` (on CUDA a quarter of the cores, 2 to 4; 0 on the
+            CPU, where the network already keeps every core busy and the threads slowed it,
+            bench/RESULTS.md). The files are the same either way.
         image_cache_mib: decoded images kept for the next references (each image of a
             scene is then read about once, not once per reference that uses it); at least
             two references' images are kept whatever the size.
@@ -187,7 +189,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
-    threads = config.io_threads if config.io_threads is not None else (2 if device.type == "cuda" else 0)
+    threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
     reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=2 if threads else 0)
     writer = Writer(threads, depth=2 * threads)
     try:
@@ -345,6 +347,20 @@ def _view_arrays(item: dict, plan, res: dict, config: InferConfig) -> dict:
     K[1, 2] -= ys.start
     return {"depth": depth[ys, xs], "confidence": conf[ys, xs], "K": K,
             "image": item["images"][0].permute(1, 2, 0).numpy()[ys, xs]}
+
+
+def default_io_threads(device: torch.device, cpu_count: int | None = None) -> int:
+    """Writer threads of :func:`infer_scene` when ``InferConfig.io_threads`` is None.
+
+    CUDA: a quarter of the machine's cores, at least 2 and at most 4. Writing a 1280x960
+    view (two PFMs, three PNGs, the camera) takes ~300 ms of one core (bench/RESULTS.md),
+    while the Warp network needs ~65 ms on an H100: two writers held the end-to-end time
+    at ~146 ms a view there, four keep up with ~75 ms. CPU: 0 (the network uses every core).
+    """
+    if device.type != "cuda":
+        return 0
+    n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
+    return max(2, min(4, n // 4))
 
 
 def _write_view(out: Path, vid: int, arrays: dict, cam, config: InferConfig) -> None:

@@ -225,6 +225,13 @@ class TestInferIOThreads:
         assert cli(["infer", str(broken), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"), *ARGS]) == 2
         assert img.name in capsys.readouterr().err
 
+    def test_default_io_threads(self):
+        from aramvs.pipeline.infer import default_io_threads
+
+        cuda, cpu = torch.device("cuda"), torch.device("cpu")
+        assert [default_io_threads(cuda, n) for n in (1, 2, 8, 12, 16, 64)] == [2, 2, 2, 3, 4, 4]
+        assert default_io_threads(cpu, 64) == 0
+
     @pytest.mark.parametrize("bad", [-1, 1.5, True])
     def test_bad_io_threads(self, bad):
         from aramvs.pipeline.infer import InferConfig
