@@ -12,8 +12,10 @@
 # 3. With SCENE (a copy of ../shared/data/dtu_scan24, carried): `aramvs infer` end to end on
 #    all 49 views at 1280x960 (--max-size 1280), float32 torch (the reference), Warp float32
 #    and Warp bf16; the share of pixels within one interval of the reference
-#    (bench/compare_depths.py); then Warp bf16 at the full 1600x1200 and `aramvs fuse` of
-#    those 49 depth maps on the GPU.
+#    (bench/compare_depths.py); the same two float32 paths with TF32 off in cuDNN and
+#    cuBLAS (torch's default lets float32 convolutions run in TF32 on Hopper), to see
+#    whether TF32 is what separates them; then Warp bf16 at the full 1600x1200 and
+#    `aramvs fuse` of those 49 depth maps on the GPU.
 # Logs in $OUT/warp_bench.log; the summary is printed last.
 set -uo pipefail
 scene=${1:-}
@@ -25,6 +27,13 @@ sum=$out/warp_bench_summary.txt
 : > "$sum"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$sum"
 python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__)" 2>&1 | tail -1 | tee -a "$sum"
+notf32() {  # notf32 MODULE ARGS...: python3 -m MODULE ARGS with TF32 off
+  python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+mod = sys.argv[1]; sys.argv = sys.argv[1:]
+runpy.run_module(mod, run_name='__main__', alter_sys=True)" "$@"
+}
 step() {  # step LIMIT NAME CMD...
   local limit=$1 name=$2; shift 2
   echo "=== $name: $*" >> "$log"
@@ -40,12 +49,15 @@ step "${T_TNT:-120}" pipeline_tnt python3 -m bench.bench_pipeline --device cuda 
   --infer 1920x1024:11 --infer-planes 16,128,32,16 --reps 5 --json "$out/pipeline_tnt.json"
 grep -E '^\| (infer|train)' "$log" >> "$sum"
 if [ -n "$scene" ]; then
-  for cfg in "torch off 1280" "warp off 1280" "warp bf16 1280" "warp bf16 1600"; do
+  for cfg in "torch off 1280" "warp off 1280" "warp bf16 1280" "torch notf32 1280" "warp notf32 1280" \
+             "warp bf16 1600"; do
     set -- $cfg
     d=/tmp/e2e_$1_$2; [ "$3" = 1280 ] || d=${d}_$3
     rm -rf "$d"
-    step "${T_E2E:-120}" "infer_$1_$2_$3" python3 -m aramvs.cli.main infer "$scene" --out "$d" --backend "$1" \
-      --amp "$2" --num-src 6 --planes dtu_test --max-size "$3" --io-threads 2 --no-progress
+    py=(python3 -m); amp=$2
+    [ "$2" = notf32 ] && py=(notf32) && amp=off
+    step "${T_E2E:-120}" "infer_$1_$2_$3" "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" \
+      --amp "$amp" --num-src 6 --planes dtu_test --max-size "$3" --no-progress
     grep -E 'end to end' "$log" | tail -1 >> "$sum"
     python3 - "$d/infer_log.jsonl" "$1 $2 $3" >> "$sum" <<'PY'
 import json, statistics, sys
@@ -55,13 +67,13 @@ except OSError:
     sys.exit(0)
 t = [r["seconds"] for r in recs[1:]] or [r["seconds"] for r in recs]
 pk = [r["peak_mb"] for r in recs if r.get("peak_mb") is not None]
-print(f"  {sys.argv[2]}: {len(recs)} views, size {recs[0]['size']}, network median {1000 * statistics.median(t):.1f} ms "
+print(f"  {sys.argv[2]}: {len(recs)} views, size {recs[0]['size']}, first view {recs[0]['seconds']:.2f} s, network median {1000 * statistics.median(t):.1f} ms "
       f"a view (warm), peak {max(pk) if pk else float('nan'):.0f} MiB")
 PY
   done
-  for other in warp_off warp_bf16; do
-    step 120 "compare_$other" python3 -m bench.compare_depths /tmp/e2e_torch_off /tmp/e2e_$other \
-      --json "$out/compare_$other.json"
+  for pair in "torch_off warp_off" "torch_off warp_bf16" "torch_notf32 warp_notf32" "torch_off torch_notf32"; do
+    set -- $pair
+    step 120 "compare_$2_vs_$1" python3 -m bench.compare_depths /tmp/e2e_$1 /tmp/e2e_$2
     grep -E "within 1 interval" "$log" | tail -1 >> "$sum"
   done
   step 120 fuse_gpu python3 -m aramvs.cli.main fuse --depth /tmp/e2e_warp_bf16_1600 --out /tmp/e2e_fused.ply \
