@@ -23,15 +23,5 @@ for io in 2 0; do
     > "$out/infer_io$io.log" 2>&1
   echo "io-threads $io: exit $?"
   grep -E 'end to end|all [0-9]+' "$out/infer_io$io.log" || tail -5 "$out/infer_io$io.log"
-  python3 - "$d/infer_log.jsonl" <<'PY'
-import json, statistics, sys
-try:
-    recs = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
-except OSError:
-    sys.exit(0)
-t = [r["seconds"] for r in recs[1:]] or [r["seconds"] for r in recs]
-pk = [r["peak_mb"] for r in recs if r.get("peak_mb") is not None]
-print(f"  {len(recs)} views, size {recs[0]['size']}, network median {1000 * statistics.median(t):.1f} ms a view "
-      f"(warm), peak {max(pk) if pk else float('nan'):.0f} MiB")
-PY
+  python3 -m bench.infer_log_summary "$d/infer_log.jsonl"
 done

@@ -59,17 +59,7 @@ if [ -n "$scene" ]; then
     step "${T_E2E:-120}" "infer_$1_$2_$3" "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" \
       --amp "$amp" --num-src 6 --planes dtu_test --max-size "$3" --no-progress
     grep -E 'end to end' "$log" | tail -1 >> "$sum"
-    python3 - "$d/infer_log.jsonl" "$1 $2 $3" >> "$sum" <<'PY'
-import json, statistics, sys
-try:
-    recs = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
-except OSError:
-    sys.exit(0)
-t = [r["seconds"] for r in recs[1:]] or [r["seconds"] for r in recs]
-pk = [r["peak_mb"] for r in recs if r.get("peak_mb") is not None]
-print(f"  {sys.argv[2]}: {len(recs)} views, size {recs[0]['size']}, first view {recs[0]['seconds']:.2f} s, network median {1000 * statistics.median(t):.1f} ms "
-      f"a view (warm), peak {max(pk) if pk else float('nan'):.0f} MiB")
-PY
+    python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$1 $2 $3" >> "$sum"
   done
   for pair in "torch_off warp_off" "torch_off warp_bf16" "torch_notf32 warp_notf32" "torch_off torch_notf32"; do
     set -- $pair

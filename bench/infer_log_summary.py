@@ -1,0 +1,44 @@
+"""One line about an `aramvs infer` run from its infer_log.jsonl: views, size, the first
+view's time (start-up: kernel loading, cuDNN autotuning), the median of the others (the
+warm network time a view) and the peak memory.
+
+  python -m bench.infer_log_summary OUT/infer_log.jsonl [LABEL]
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+
+
+def summary(path: str, label: str = "") -> str | None:
+    """The line, or None when the log is missing or empty."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            recs = [json.loads(line) for line in f if line.strip()]
+    except OSError:
+        return None
+    recs = [r for r in recs if "seconds" in r]
+    if not recs:
+        return None
+    warm = [r["seconds"] for r in recs[1:]] or [r["seconds"] for r in recs]
+    peak = [r["peak_mb"] for r in recs if r.get("peak_mb") is not None]
+    head = f"{label}: " if label else ""
+    return (f"  {head}{len(recs)} views, size {recs[0].get('size')}, first view {recs[0]['seconds']:.2f} s, "
+            f"network median {1000 * statistics.median(warm):.1f} ms a view (warm), "
+            f"peak {max(peak) if peak else float('nan'):.0f} MiB")
+
+
+def main(argv=None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        print(__doc__, file=sys.stderr)
+        return 2
+    line = summary(args[0], " ".join(args[1:]))
+    if line:
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,25 @@
+"""bench/infer_log_summary.py: the one-line summary of an infer_log.jsonl."""
+from __future__ import annotations
+
+import json
+
+from bench.infer_log_summary import main, summary
+
+
+class TestInferLogSummary:
+    def test_first_view_apart_from_the_warm_median(self, tmp_path):
+        log = tmp_path / "infer_log.jsonl"
+        recs = [{"view": 0, "seconds": 5.2, "size": [1280, 960], "peak_mb": 2400}]
+        recs += [{"view": i, "seconds": s, "size": [1280, 960], "peak_mb": 2441} for i, s in
+                 enumerate([0.07, 0.06, 0.08, 0.06, 0.5], start=1)]
+        log.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+        line = summary(str(log), "warp off")
+        assert line == ("  warp off: 6 views, size [1280, 960], first view 5.20 s, network median 70.0 ms a view "
+                        "(warm), peak 2441 MiB")
+
+    def test_missing_or_empty_log(self, tmp_path, capsys):
+        assert summary(str(tmp_path / "none.jsonl")) is None
+        (tmp_path / "empty.jsonl").write_text("\n")
+        assert summary(str(tmp_path / "empty.jsonl")) is None
+        assert main([str(tmp_path / "none.jsonl")]) == 0 and capsys.readouterr().out == ""
+        assert main([]) == 2
