@@ -63,7 +63,7 @@ def direct_call(*tensors: torch.Tensor) -> bool:
 
     The result is the same function on the same inputs, but the custom-op dispatcher imports
     ``torch._dynamo`` on its first call in a process: 3 s of the first inference view on the
-    2-core CPU and ~4.5 s on the H100 machine (bench/RESULTS.md, "Warp start-up"), paid by
+    2-core CPU and ~4.5 s on the H100 machine (bench/RESULTS.md, "Warp on the GPU"), paid by
     every ``aramvs infer`` / ``fuse`` run. Training and compiled graphs keep the op.
     """
     if torch.compiler.is_compiling():

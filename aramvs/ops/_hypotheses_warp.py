@@ -31,6 +31,7 @@ def depth_regression(prob: torch.Tensor, hyp: torch.Tensor, sigma_scale: float):
         return _regression_forward(prob, hyp, sigma_scale)
     return torch.ops.aramvs.depth_regression(prob, hyp, sigma_scale)
 
+
 def _tiled(like: torch.Tensor, n_pixels: int, fn) -> None:
     """Run ``fn(p0, p1)`` over disjoint pixel ranges (CPU: from the thread pool)."""
     from aramvs.kernels import _launch

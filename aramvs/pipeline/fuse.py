@@ -12,6 +12,7 @@ import re
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,6 +77,11 @@ def _camera_and_image(vid: int, depth_dir: Path, scene, hw: tuple[int, int]):
     return K, view.camera.E, img
 
 
+def read_threads() -> int:
+    """Threads that read a depth folder's views: the cores torch may use."""
+    return max(1, torch.get_num_threads())
+
+
 def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
     """An inference folder's maps with their cameras, images and source lists, ready to fuse.
 
@@ -100,8 +106,8 @@ def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
         pairs = scene.pairs
     else:
         raise SceneFormatError(depth_dir, "no pair.txt (neither in the depth folder nor a scene given)")
-    depths, confs, Ks, Es, images = [], [], [], [], []
-    for vid, p in zip(ids, dmaps):
+
+    def load(vid: int, p: Path):
         d = read_pfm(p)
         cp = depth_dir / "confidence" / p.name
         if not cp.is_file():
@@ -109,12 +115,13 @@ def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
         c = read_pfm(cp)
         if d.ndim != 2 or c.shape != d.shape:
             raise SceneFormatError(cp, f"view {vid}: confidence {c.shape} does not match depth {d.shape}")
-        K, E, img = _camera_and_image(vid, depth_dir, scene, d.shape)
-        depths.append(d)
-        confs.append(c)
-        Ks.append(K)
-        Es.append(E)
-        images.append(img)
+        return (d, c, *_camera_and_image(vid, depth_dir, scene, d.shape))
+
+    # the views are read on threads (file reads and OpenCV's decoding release the GIL);
+    # map() keeps the order and raises the first failing view's error
+    with ThreadPoolExecutor(max(1, min(len(ids), read_threads(), 8))) as pool:
+        views = list(pool.map(load, ids, dmaps))
+    depths, confs, Ks, Es, images = (list(x) for x in zip(*views))
     shapes = {d.shape for d in depths}
     if len(shapes) > 1:
         raise SceneFormatError(depth_dir / "depth_est", f"depth maps of different sizes {sorted(shapes)} "

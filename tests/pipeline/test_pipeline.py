@@ -160,6 +160,23 @@ class TestFuse:
         assert "--overwrite" in capsys.readouterr().err
 
 
+    def test_threaded_loading_keeps_order_and_names_the_first_bad_view(self, scene, tmp_path, capsys, monkeypatch):
+        from aramvs.pipeline import fuse as fuse_mod
+
+        depth = exact_depth_folder(scene, tmp_path / "gtdepth")
+        monkeypatch.setattr(fuse_mod, "read_threads", lambda: 4)
+        ids, depths, *_ = fuse_mod.load_depth_folder(depth, scene)
+        files = sorted((depth / "depth_est").glob("*.pfm"), key=lambda p: int(p.stem))
+        assert ids == [int(p.stem) for p in files]
+        for d, p in zip(depths, files):
+            assert np.array_equal(d, read_pfm(p))
+        for p in files[2:4]:
+            (depth / "confidence" / p.name).unlink()  # views 2 and 3 broken: the error names view 2
+        assert cli(["fuse", str(scene), "--depth", str(depth), "--out", str(tmp_path / "x.ply"), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert f"view {int(files[2].stem)}: confidence map missing" in err and files[2].name in err
+
+
 class TestEvalAndReconstruct:
     def test_eval_depth_of_exact_maps_is_zero(self, scene, tmp_path):
         depth = exact_depth_folder(scene, tmp_path / "gtdepth")
