@@ -77,6 +77,13 @@ def _camera_and_image(vid: int, depth_dir: Path, scene, hw: tuple[int, int]):
     return K, view.camera.E, img
 
 
+def _rgb8(img: np.ndarray) -> np.ndarray:
+    """The 8-bit colours fusion gives a float image (``round(255 * value)``, as
+    :func:`aramvs.ops.fusion.fuse_depth_maps` does): a quarter of the bytes to stack and to
+    move to the device (49 views at 1600x1216: 286 MB instead of 1.1 GB), the same points."""
+    return np.round(img.astype(np.float64) * 255.0).clip(0, 255).astype(np.uint8)
+
+
 def read_threads() -> int:
     """Threads that read a depth folder's views: the cores torch may use."""
     return max(1, torch.get_num_threads())
@@ -88,7 +95,7 @@ def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
     Returns:
         (ids, depths, confidences, Ks, Es, images, sources): the view ids in order; per view
         the [H, W] depth and confidence, K [3, 3] at the maps' size, world-to-camera E
-        [4, 4], the image [H, W, 3]; and per view the indices (into ``ids``) of its
+        [4, 4], the image [H, W, 3] uint8 RGB; and per view the indices (into ``ids``) of its
         pair.txt sources that were inferred too.
     """
     from aramvs.data.pairs import read_pairs
@@ -115,7 +122,8 @@ def load_depth_folder(depth_dir: Path, scene_dir: Path | None):
         c = read_pfm(cp)
         if d.ndim != 2 or c.shape != d.shape:
             raise SceneFormatError(cp, f"view {vid}: confidence {c.shape} does not match depth {d.shape}")
-        return (d, c, *_camera_and_image(vid, depth_dir, scene, d.shape))
+        K, E, img = _camera_and_image(vid, depth_dir, scene, d.shape)
+        return d, c, K, E, _rgb8(img)
 
     # the views are read on threads (file reads and OpenCV's decoding release the GIL);
     # map() keeps the order and raises the first failing view's error
@@ -157,7 +165,7 @@ def _fuse_depth_folder_timed(depth_dir: Path, config, *, scene_dir, device, back
     t0 = time.perf_counter()
     ids, depths, confs, Ks, Es, images, sources = load_depth_folder(depth_dir, scene_dir)
     tensors = (torch.from_numpy(np.stack(depths)).to(dev), torch.from_numpy(np.stack(confs)).to(dev),
-               torch.from_numpy(np.stack(images).astype(np.float32)).to(dev),
+               torch.from_numpy(np.stack(images)).to(dev),
                torch.from_numpy(np.stack(Ks)).float().to(dev), torch.from_numpy(np.stack(Es)).float().to(dev))
     _sync(dev)
     t1 = time.perf_counter()
