@@ -23,16 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from aramvs.bench.harness import device_name
+from aramvs.bench.harness import device_name, time_ms
 
 
 def _median_ms(fn, reps: int) -> float:
-    t = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        t.append(1000 * (time.perf_counter() - t0))
-    return statistics.median(t)
+    """Median wall ms of ``fn`` (host work: timed with the CPU clock, no warm-up)."""
+    return time_ms(fn, torch.device("cpu"), reps=reps, warmup=0)[0]
 
 
 def main(argv=None) -> int:
