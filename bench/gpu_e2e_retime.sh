@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Issue 12, a shorter call than gpu_warp_bench.sh: `aramvs infer` end to end on SCENE (a copy
+# of ../shared/data/dtu_scan24, carried) at 1280 in float32 with both kernel backends, with
+# TF32 on (torch's default) and off, the agreement of each pair, then Warp bf16 at 1600 and
+# `aramvs fuse` of those depth maps on the GPU.   bash bench/gpu_e2e_retime.sh SCENE
+set -uo pipefail
+scene=$1
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+out=${OUT:-/tmp/out}; mkdir -p "$out"; log=$out/e2e_retime.log; sum=$out/e2e_retime_summary.txt; : > "$sum"
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee -a "$sum"
+# python3 -m MODULE with TF32 off (an array, not a function: `timeout` runs programs only)
+notf32=(python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+mod = sys.argv[1]; sys.argv = sys.argv[1:]
+runpy.run_module(mod, run_name='__main__', alter_sys=True)")
+IFS=, read -ra cfgs <<< "${CFGS:-torch off 1280,warp off 1280,torch notf32 1280,warp notf32 1280,warp bf16 1600}"
+for cfg in "${cfgs[@]}"; do
+  set -- $cfg
+  d=/tmp/e2e_$1_$2_$3; rm -rf "$d"; py=(python3 -m); amp=$2
+  [ "$2" = notf32 ] && py=("${notf32[@]}") && amp=off
+  t0=$(date +%s%N)
+  timeout 150 "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
+    --planes dtu_test --max-size "$3" --no-progress >> "$log" 2>&1
+  echo "infer $cfg: exit $?, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
+  grep -E 'end to end' "$log" | tail -1 >> "$sum"
+  python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$cfg" >> "$sum"
+done
+for pair in "torch_off_1280 warp_off_1280" "torch_notf32_1280 warp_notf32_1280" "torch_off_1280 torch_notf32_1280"; do
+  set -- $pair
+  [ -d /tmp/e2e_$1 ] && [ -d /tmp/e2e_$2 ] || continue
+  python3 -m bench.compare_depths /tmp/e2e_$1 /tmp/e2e_$2 > /tmp/cmp.txt 2>&1
+  cat /tmp/cmp.txt >> "$log"; echo "$2 vs $1: $(grep -E 'within 1 interval' /tmp/cmp.txt | tail -1)" >> "$sum"
+done
+[ -d /tmp/e2e_warp_bf16_1600 ] && python3 -m aramvs.cli.main fuse --depth /tmp/e2e_warp_bf16_1600 --out /tmp/e2e_fused.ply --backend warp \
+  --device cuda --no-progress --overwrite >> "$log" 2>&1
+tail -4 "$log" >> "$sum"
+cat "$sum"
