@@ -5,6 +5,9 @@ reaches sideways into another for it.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+from typing import Iterator
+
 import torch
 
 
@@ -30,3 +33,23 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     elif dev.type != "cpu":
         raise ConfigError(f"--device {name}: only cpu and cuda devices are supported")
     return dev
+
+
+@contextmanager
+def exact_float32() -> Iterator[None]:
+    """Float32 arithmetic without TF32 inside the block, as on the CPU.
+
+    torch lets cuDNN run float32 convolutions in TF32 on Ampere and Hopper by default
+    (``torch.backends.cudnn.allow_tf32``); their 10-bit mantissa moves 7 % of this model's
+    DTU pixels by more than a depth interval (bench/RESULTS.md, the H200 re-time). Scores that
+    must equal the CPU's (the in-loop validation) run inside this block. The flags are process
+    settings, restored on leaving; on the CPU they change nothing.
+    """
+    cudnn, matmul = torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cudnn.allow_tf32 = False
+    torch.backends.cuda.matmul.allow_tf32 = False
+    try:
+        yield
+    finally:
+        torch.backends.cudnn.allow_tf32 = cudnn
+        torch.backends.cuda.matmul.allow_tf32 = matmul

@@ -323,7 +323,8 @@ def train(model_config, cfg: TrainConfig, *, resume: bool = False, init_weights:
         if cfg.val_every and info.is_main:
             from aramvs.train.validate import Validator
 
-            validator = Validator(cfg, info.device, amp=amp)
+            # float32 without TF32 whatever the training runs in: the curve must read as the CPU's
+            validator = Validator(cfg, info.device)
         logger = TrainLogger(Path(cfg.out_dir), enabled=info.is_main, progress=cfg.progress,
                              resume_step=int(state["step"]) if state else 0, log_name=cfg.log_name)
         run = _Run(model_config, cfg, info, last, model, net, opt, sched, source, validator, logger, amp, after_step)

@@ -4,7 +4,9 @@ The validation items (scenes from :data:`aramvs.synth.splits.SPLITS` "val", even
 references, their best sources, a fixed depth-range margin) are rendered once on the
 training device and evaluated every ``val_every`` steps with the evaluation table's depth
 interval (:func:`aramvs.eval.depth.percentile_interval`): EPE, e1, e3, abs-rel of the final
-stage, pooled over pixels, overall and per family.
+stage, pooled over pixels, overall and per family. The scores are taken in float32 without
+TF32 (:func:`aramvs.devices.exact_float32`) and, unless ``amp`` is asked for, without
+autocast, so a GPU run's curve reads the same as ``training/validate.py`` on the CPU.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from contextlib import nullcontext
 
 import torch
 
+from aramvs.devices import exact_float32
 from aramvs.eval.depth import DepthMetricsConfig, depth_error_sums, metrics_from_sums, percentile_interval
 from aramvs.train.config import TrainConfig
 
@@ -19,7 +22,7 @@ from aramvs.train.config import TrainConfig
 class Validator:
     """Evaluates a model on the run's fixed validation items."""
 
-    def __init__(self, cfg: TrainConfig, device: torch.device, *, amp: bool):
+    def __init__(self, cfg: TrainConfig, device: torch.device, *, amp: bool = False):
         from aramvs.synth.stream import validation_stream
         from aramvs.train.sources import stream_config
 
@@ -39,7 +42,7 @@ class Validator:
         try:
             for it in self.items:
                 ctx = torch.autocast("cuda", dtype=torch.bfloat16) if self.amp else nullcontext()
-                with ctx:
+                with exact_float32(), ctx:
                     out = model(it["images"][None], it["intrinsics"][None], it["extrinsics"][None],
                                 it["depth_range"][None], num_stages=num_stages)
                 pred = out["depth"].float()

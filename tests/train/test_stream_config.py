@@ -71,8 +71,20 @@ class TestValidator:
                                        unet_base_channels=4, scn_channels=(8, 4, 4), scn_pool_size=(4, 5),
                                        scn_hidden=8))
         model.train()
+        seen = []
+
+        def forward_hook(module, args, output):
+            seen.append((torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32,
+                         torch.is_autocast_enabled("cuda")))
+
+        handle = model.register_forward_hook(forward_hook)
+        tf32 = torch.backends.cudnn.allow_tf32
         out = v.run(model)
+        handle.remove()
         assert model.training  # restored after evaluation
+        # every item scored in float32 without TF32 (what the CPU computes), flags restored after
+        assert seen and all(s == (False, False, False) for s in seen)
+        assert torch.backends.cudnn.allow_tf32 == tf32
         assert "all" in out and set(out) - {"all"} <= set(cfg.synth)
         for key in ("e1", "e3", "epe"):
             assert math.isfinite(out["all"][key]) and out["all"][key] >= 0
