@@ -11,7 +11,8 @@
 # loop finishes its step and writes a checkpoint), and leaves in $OUT what the next call
 # and the repository need: last.pt (model, optimizer, stream position; < 16 MiB), best.pt
 # (best validation weights), train_log.jsonl and train_stdout.log. Copy them back into
-# training/state/RUN/.
+# training/state/RUN/. With AVERAGE=N (and --keep-every in the run's options) it also leaves
+# mean.pt: the mean of the last N kept checkpoints (training/average.py), weights only.
 set -uo pipefail
 run=$1; budget=$2; shift 2
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -41,6 +42,14 @@ rm -rf "$work/tb"
 for f in "$work/ckpt/last.pt" "$work/ckpt/best.pt" "$work/train_log.jsonl"; do
   [ -f "$f" ] && cp "$f" "$out/"
 done
+if [ "${AVERAGE:-0}" -gt 1 ]; then
+  mapfile -t kept < <(ls "$work"/ckpt/step_*.pt 2>/dev/null | sort | tail -n "$AVERAGE")
+  if [ "${#kept[@]}" -ge 2 ]; then
+    python3 training/average.py "$out/mean.pt" "${kept[@]}"
+  else
+    echo "AVERAGE=$AVERAGE: only ${#kept[@]} kept checkpoint(s) in $work/ckpt (train with --keep-every)"
+  fi
+fi
 python3 - "$work/train_log.jsonl" <<'PY'
 import json, sys
 try:
