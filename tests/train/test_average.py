@@ -2,23 +2,15 @@
 the refusals (mismatched configs, the output over an input)."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch
 
 from aramvs.checkpoint import load_checkpoint, save_checkpoint
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 @pytest.fixture(scope="module")
-def avg():
-    spec = importlib.util.spec_from_file_location("average", ROOT / "training" / "average.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def avg(training_script):
+    return training_script("average")
 
 
 def _ckpt(path, w, steps, config=None, step=0):

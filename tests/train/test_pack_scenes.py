@@ -2,7 +2,6 @@
 the quantisation step), and requantizing to fewer depth bits keeps that bound."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import cv2
@@ -11,19 +10,10 @@ import pytest
 
 from aramvs.data.pfm import read_pfm, write_pfm
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("pack_scenes", ROOT / "training" / "pack_scenes.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 @pytest.fixture(scope="module")
-def ps():
-    return _load()
+def ps(training_script):
+    return training_script("pack_scenes")
 
 
 def _scene(root: Path, rng: np.random.Generator) -> Path:

@@ -2,21 +2,13 @@
 of a rectified stereo pair, and pixels without depth or outside every source get 0."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 @pytest.fixture(scope="module")
-def px():
-    spec = importlib.util.spec_from_file_location("parallax", ROOT / "training" / "parallax.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def px(training_script):
+    return training_script("parallax")
 
 
 def _K(f=100.0, w=64, h=48):
