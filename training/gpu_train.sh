@@ -50,21 +50,6 @@ if [ "${AVERAGE:-0}" -gt 1 ]; then
     echo "AVERAGE=$AVERAGE: only ${#kept[@]} kept checkpoint(s) in $work/ckpt (train with --keep-every)"
   fi
 fi
-python3 - "$work/train_log.jsonl" <<'PY'
-import json, sys
-try:
-    recs = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
-except OSError:
-    sys.exit("no train_log.jsonl")
-tr = [r for r in recs if "loss" in r]
-va = [r for r in recs if "val" in r]
-if tr:
-    import statistics as st
-    print(f"steps {tr[-1]['step']}  first-10 loss {st.median(r['loss'] for r in tr[:10]):.3f}  "
-          f"last-50 loss {st.median(r['loss'] for r in tr[-50:]):.3f}  "
-          f"sec/step {st.median(r.get('sec', 0) for r in tr[-50:]):.3f}")
-for r in va[-6:]:
-    a = r["val"]["all"]
-    print(f"val step {r['step']}: e1 {a['e1']*100:.2f}%  e3 {a['e3']*100:.2f}%  epe {a['epe']:.2f}  "
-          + "  ".join(f"{k} {v['e1']*100:.1f}" for k, v in r["val"].items() if k != "all"))
-PY
+# the run so far, as `aramvs train-log` tabulates it (header and the last rows)
+python3 -m aramvs.cli.main train-log "$work/train_log.jsonl" --every 200 > /tmp/train_log_table.md 2>&1 \
+  && { head -n 2 /tmp/train_log_table.md; tail -n 6 /tmp/train_log_table.md; } || cat /tmp/train_log_table.md

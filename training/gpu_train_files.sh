@@ -51,10 +51,6 @@ grep -v 'libpng warning' "$out/train_stdout.log" | tail -n 25
 echo "train exit $rc after $(( $(date +%s) - t0 )) s"
 rm -rf "$out/tb"
 mkdir -p /tmp/runs/$run && cp "$out/ckpt/last.pt" "$out/train_log.jsonl" /tmp/runs/$run/ 2>/dev/null
-python3 - "$out/train_log.jsonl" <<'PY'
-import json, statistics as st, sys
-tr = [r for r in map(json.loads, open(sys.argv[1])) if "loss" in r]
-if tr:
-    print(f"steps {tr[-1]['step']}  first-10 loss {st.median(r['loss'] for r in tr[:10]):.3f}  "
-          f"last-10 loss {st.median(r['loss'] for r in tr[-10:]):.3f}  sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}")
-PY
+# the run so far, as `aramvs train-log` tabulates it (header and the last rows)
+python3 -m aramvs.cli.main train-log "$out/train_log.jsonl" --every 200 > /tmp/train_log_table.md 2>&1 \
+  && { head -n 2 /tmp/train_log_table.md; tail -n 6 /tmp/train_log_table.md; } || cat /tmp/train_log_table.md
