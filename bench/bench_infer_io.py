@@ -9,6 +9,7 @@ the network included, in the same run. Prints a table with the device.
 
   python -m bench.bench_infer_io ../shared/data/dtu_scan24 --num-src 6 --views 8
   python -m bench.bench_infer_io ../shared/data/dtu_scan24_640x512 --num-src 4 --views 8 --infer
+  python -m bench.bench_infer_io ../shared/data/dtu_scan24 --num-src 6 --max-size 1280 --readers 1,2,4
 """
 from __future__ import annotations
 
@@ -31,6 +32,22 @@ def _median_ms(fn, reps: int) -> float:
     return time_ms(fn, torch.device("cpu"), reps=reps, warmup=0)[0]
 
 
+def _read_all_ms(args, workers: int) -> float:
+    """Wall ms a view of reading every item of the scene as ``infer_scene`` does (its image
+    cache, fresh; ``workers`` Prefetcher threads, as far ahead), in order."""
+    from aramvs.pipeline._infer_io import Prefetcher
+    from aramvs.pipeline.infer import InferConfig, _load_item, _open_scene
+
+    ds = _open_scene(Path(args.scene), Path(tempfile.gettempdir()) / "bench_infer_io_unused",
+                     InferConfig(num_src=args.num_src, max_size=args.max_size))
+    t0 = time.perf_counter()
+    p = Prefetcher(lambda i: _load_item(ds, i, False), range(len(ds)), depth=max(2, workers), workers=workers)
+    for _ in p:
+        pass
+    p.close()
+    return 1000 * (time.perf_counter() - t0) / len(ds)
+
+
 def main(argv=None) -> int:
     from aramvs.data.datasets import SceneDataset
     from aramvs.pipeline.infer import InferConfig, _view_arrays, _write_view, infer_scene
@@ -42,6 +59,9 @@ def main(argv=None) -> int:
     ap.add_argument("--views", type=int, default=8, help="reference views measured (the first ones)")
     ap.add_argument("--infer", action="store_true",
                     help="also run infer_scene with the bundled model, io_threads 2 and 0 (slow on a CPU)")
+    ap.add_argument("--readers", default="",
+                    help="also time reading every reference through infer's image cache with "
+                         "these numbers of reader threads, e.g. 1,2,4 (the Prefetcher of infer_scene)")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--backend", default="auto")
     args = ap.parse_args(argv)
@@ -66,6 +86,9 @@ def main(argv=None) -> int:
             arrays = _view_arrays(item, ds.plan(0), res, cfg)
             what = "write a view's files" + (" (with the PNG previews)" if previews else " (no previews)")
             rows.append((what, _median_ms(lambda: _write_view(out, 0, arrays, cam, cfg), 5)))
+        for workers in [int(x) for x in args.readers.split(",") if x.strip()]:
+            rows.append((f"read every reference through the image cache, {workers} reader thread(s) "
+                         f"(all {len(ds)} views)", _read_all_ms(args, workers)))
         if args.infer:
             from aramvs.cli.infer import load_model
 

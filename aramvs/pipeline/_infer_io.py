@@ -1,7 +1,7 @@
 """Reading and writing overlapped with the network in :func:`aramvs.pipeline.infer.infer_scene`.
 
-While the network works on one view, a background thread reads (decodes, resizes, pads and,
-for CUDA, pins) the next views' images, and a small pool of threads writes the finished
+While the network works on one view, background threads read (decode, resize, pad and, for
+CUDA, pin) the next views' images, and a small pool of threads writes the finished
 views' files (PFM, PNG previews, cams, images). OpenCV's decoding / encoding and the file
 writes release the GIL, so the threads run beside the network. Both queues are bounded, so
 at most ``depth`` items wait in memory at either end.
@@ -29,8 +29,8 @@ class ImageCache:
 
     The references of a scene share most of their images (a view is the source of its
     neighbours), so inference through the cache decodes each image about once instead of
-    once per reference using it. Thread-safe; the arrays returned are shared and
-    read-only.
+    once per reference using it. Thread-safe: an image another thread is reading is waited
+    for, not read twice; the arrays returned are shared and read-only.
     """
 
     def __init__(self, read: Callable[[Path], np.ndarray], capacity: int):
@@ -38,6 +38,7 @@ class ImageCache:
         self.capacity = max(1, int(capacity))
         self._lock = threading.Lock()
         self._images: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._reading: dict[str, Future] = {}
         self.hits = self.misses = 0
 
     def __call__(self, path: Path) -> np.ndarray:
@@ -47,14 +48,29 @@ class ImageCache:
                 self._images.move_to_end(key)
                 self.hits += 1
                 return self._images[key]
-        img = self._read(path)  # outside the lock: another thread may read another image
-        img.setflags(write=False)
+            pending = self._reading.get(key)
+            if pending is None:
+                self._reading[key] = mine = Future()
+            else:
+                self.hits += 1
+        if pending is not None:
+            return pending.result()  # read by another thread (its error too)
+        try:
+            img = self._read(path)  # outside the lock: other threads read other images
+            img.setflags(write=False)
+        except BaseException as e:
+            with self._lock:
+                del self._reading[key]
+            mine.set_exception(e)
+            raise
         with self._lock:
             self.misses += 1
+            del self._reading[key]
             self._images[key] = img
             self._images.move_to_end(key)
             while len(self._images) > self.capacity:
                 self._images.popitem(last=False)
+        mine.set_result(img)
         return img
 
 
@@ -62,17 +78,21 @@ class Prefetcher:
     """Yields ``(index, load(index))`` for ``indices`` in order, loading up to ``depth`` ahead.
 
     Args:
-        load: reads one item (called on a background thread when ``depth > 0``).
+        load: reads one item (called on background threads when ``depth > 0``).
         indices: the items wanted, in order.
         depth: items loaded ahead of the one in use (0: each loaded when it is reached, in
             the calling thread).
+        workers: threads loading items at once (when ``depth > 0``; at most ``depth + 1``
+            are useful). One thread decoding the new images of each reference could not
+            keep up with the network on a GPU.
     """
 
-    def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int):
+    def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
         self._load = load
         self._todo = deque(indices)
         self._depth = int(depth)
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="aramvs-read") if self._depth > 0 else None
+        n = max(1, min(int(workers), self._depth + 1))
+        self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:

@@ -47,8 +47,8 @@ class InferConfig:
         memory_fraction: refuse a view whose estimated peak memory exceeds this share of
             the free device memory (the message names the settings to lower).
         views: only these reference views (None: all).
-        io_threads: threads that write finished views in the background, beside one that
-            reads the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
+        io_threads: threads that write finished views in the background, and as many that
+            read the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
             writes in the calling thread, one view after the other. None (default):
             :func:`default_io_threads` (on CUDA a quarter of the cores, 2 to 4; 0 on the
             CPU, where the network already keeps every core busy and the threads slowed it,
@@ -190,7 +190,10 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
     threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
-    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=2 if threads else 0)
+    # as many readers as writers: on a GPU one thread decoding each reference's new images
+    # was slower than the network (bench/RESULTS.md, the H200 re-time)
+    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=max(2, threads) if threads else 0,
+                        workers=threads)
     writer = Writer(threads, depth=2 * threads)
     try:
         for i, item in reader:

@@ -62,6 +62,57 @@ class TestImageCache:
         assert not bad and c.hits + c.misses == 1200
 
 
+    def test_an_image_being_read_is_waited_for_not_read_again(self):
+        reads, started, release = [], threading.Event(), threading.Event()
+
+        def read(path):
+            reads.append(path)
+            started.set()
+            release.wait(5)
+            return np.zeros((2, 2, 3), np.float32)
+
+        c = ImageCache(read, capacity=4)
+        got = []
+        first = threading.Thread(target=lambda: got.append(c("a")))
+        first.start()
+        assert started.wait(5)
+        second = threading.Thread(target=lambda: got.append(c("a")))
+        second.start()
+        time.sleep(0.05)  # the second caller is now waiting on the first one's read
+        release.set()
+        first.join(5)
+        second.join(5)
+        assert reads == ["a"] and len(got) == 2 and got[0] is got[1]
+        assert (c.hits, c.misses) == (1, 1)
+
+    def test_waiters_get_the_readers_error(self):
+        started, release = threading.Event(), threading.Event()
+
+        def read(path):
+            started.set()
+            release.wait(5)
+            raise OSError(f"{path}: unreadable")
+
+        c = ImageCache(read, capacity=4)
+        errors = []
+
+        def call():
+            try:
+                c("x")
+            except OSError as e:
+                errors.append(str(e))
+
+        ts = [threading.Thread(target=call)]
+        ts[0].start()
+        assert started.wait(5)
+        ts.append(threading.Thread(target=call))
+        ts[1].start()
+        time.sleep(0.05)
+        release.set()
+        [t.join(5) for t in ts]
+        assert errors == ["x: unreadable", "x: unreadable"]
+
+
 class TestPrefetcher:
     @pytest.mark.parametrize("depth", [0, 1, 3])
     def test_yields_every_index_in_order(self, depth):
@@ -87,6 +138,23 @@ class TestPrefetcher:
         assert all(other for _, other in seen)
         assert [i for i, _ in it] == [1, 2, 3, 4]
         p.close()
+
+    def test_several_workers_load_at_once_and_yield_in_order(self):
+        inside, most, lock = [0], [0], threading.Lock()
+
+        def load(i):
+            with lock:
+                inside[0] += 1
+                most[0] = max(most[0], inside[0])
+            time.sleep(0.02 * (3 - i % 3))  # later items may finish first
+            with lock:
+                inside[0] -= 1
+            return i
+
+        p = Prefetcher(load, range(9), depth=3, workers=3)
+        assert [i for i, _ in p] == list(range(9))
+        p.close()
+        assert most[0] >= 2  # loads overlapped
 
     def test_a_read_error_surfaces_at_its_own_item(self):
         def load(i):
