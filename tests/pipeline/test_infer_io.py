@@ -61,7 +61,6 @@ class TestImageCache:
         [t.join() for t in ts]
         assert not bad and c.hits + c.misses == 1200
 
-
     def test_an_image_being_read_is_waited_for_not_read_again(self):
         reads, started, release = [], threading.Event(), threading.Event()
 
