@@ -2,7 +2,8 @@
 # Issue 12, a shorter call than gpu_warp_bench.sh: `aramvs infer` end to end on SCENE (a copy
 # of ../shared/data/dtu_scan24, carried) at 1280 in float32 with both kernel backends, with
 # TF32 on (torch's default) and off, the agreement of each pair, then Warp bf16 at 1600 and
-# `aramvs fuse` of those depth maps on the GPU.   bash bench/gpu_e2e_retime.sh SCENE
+# `aramvs fuse` of those depth maps on the GPU (section 3 of gpu_warp_bench.sh, which adds
+# Warp bf16 at 1280).   [CFGS="BACKEND AMP SIZE,..."] bash bench/gpu_e2e_retime.sh SCENE
 set -uo pipefail
 scene=$1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -20,13 +21,14 @@ for cfg in "${cfgs[@]}"; do
   d=/tmp/e2e_$1_$2_$3; rm -rf "$d"; py=(python3 -m); amp=$2
   [ "$2" = notf32 ] && py=("${notf32[@]}") && amp=off
   t0=$(date +%s%N)
-  timeout 150 "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
+  timeout "${T_E2E:-150}" "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
     --planes dtu_test --max-size "$3" --no-progress >> "$log" 2>&1
   echo "infer $cfg: exit $?, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
   grep -E 'end to end' "$log" | tail -1 >> "$sum"
   python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$cfg" >> "$sum"
 done
-for pair in "torch_off_1280 warp_off_1280" "torch_notf32_1280 warp_notf32_1280" "torch_off_1280 torch_notf32_1280"; do
+for pair in "torch_off_1280 warp_off_1280" "torch_off_1280 warp_bf16_1280" "torch_notf32_1280 warp_notf32_1280" \
+            "torch_off_1280 torch_notf32_1280"; do
   set -- $pair
   [ -d /tmp/e2e_$1 ] && [ -d /tmp/e2e_$2 ] || continue
   python3 -m bench.compare_depths /tmp/e2e_$1 /tmp/e2e_$2 > /tmp/cmp.txt 2>&1

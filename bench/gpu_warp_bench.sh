@@ -16,6 +16,7 @@
 #    cuBLAS (torch's default lets float32 convolutions run in TF32 on Hopper), to see
 #    whether TF32 is what separates them; then Warp bf16 at the full 1600x1200 and
 #    `aramvs fuse` of those 49 depth maps on the GPU.
+#    Section 3 is bench/gpu_e2e_retime.sh (its own log and summary in $OUT too).
 # Logs in $OUT/warp_bench.log; the summary is printed last.
 set -uo pipefail
 scene=${1:-}
@@ -27,13 +28,6 @@ sum=$out/warp_bench_summary.txt
 : > "$sum"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$sum"
 python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__)" 2>&1 | tail -1 | tee -a "$sum"
-notf32() {  # notf32 MODULE ARGS...: python3 -m MODULE ARGS with TF32 off
-  python3 -c "import runpy, sys, torch
-torch.backends.cudnn.allow_tf32 = False
-torch.backends.cuda.matmul.allow_tf32 = False
-mod = sys.argv[1]; sys.argv = sys.argv[1:]
-runpy.run_module(mod, run_name='__main__', alter_sys=True)" "$@"
-}
 step() {  # step LIMIT NAME CMD...
   local limit=$1 name=$2; shift 2
   echo "=== $name: $*" >> "$log"
@@ -48,26 +42,10 @@ step "${T_PIPE:-240}" pipeline python3 -m bench.bench_pipeline --device cuda --a
 step "${T_TNT:-120}" pipeline_tnt python3 -m bench.bench_pipeline --device cuda --amp bf16 --train '' \
   --infer 1920x1024:11 --infer-planes 16,128,32,16 --reps 5 --json "$out/pipeline_tnt.json"
 grep -E '^\| (infer|train)' "$log" >> "$sum"
-if [ -n "$scene" ]; then
-  for cfg in "torch off 1280" "warp off 1280" "warp bf16 1280" "torch notf32 1280" "warp notf32 1280" \
-             "warp bf16 1600"; do
-    set -- $cfg
-    d=/tmp/e2e_$1_$2; [ "$3" = 1280 ] || d=${d}_$3
-    rm -rf "$d"
-    py=(python3 -m); amp=$2
-    [ "$2" = notf32 ] && py=(notf32) && amp=off
-    step "${T_E2E:-120}" "infer_$1_$2_$3" "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" \
-      --amp "$amp" --num-src 6 --planes dtu_test --max-size "$3" --no-progress
-    grep -E 'end to end' "$log" | tail -1 >> "$sum"
-    python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$1 $2 $3" >> "$sum"
-  done
-  for pair in "torch_off warp_off" "torch_off warp_bf16" "torch_notf32 warp_notf32" "torch_off torch_notf32"; do
-    set -- $pair
-    step 120 "compare_$2_vs_$1" python3 -m bench.compare_depths /tmp/e2e_$1 /tmp/e2e_$2
-    grep -E "within 1 interval" "$log" | tail -1 >> "$sum"
-  done
-  step 120 fuse_gpu python3 -m aramvs.cli.main fuse --depth /tmp/e2e_warp_bf16_1600 --out /tmp/e2e_fused.ply \
-    --backend warp --device cuda --no-progress --overwrite
-  tail -3 "$log" >> "$sum"
+if [ -n "$scene" ]; then  # section 3: the end-to-end script, with the bf16 row at 1280 too
+  CFGS="torch off 1280,warp off 1280,warp bf16 1280,torch notf32 1280,warp notf32 1280,warp bf16 1600" \
+    bash bench/gpu_e2e_retime.sh "$scene" >> "$log" 2>&1
+  echo "e2e_retime: exit $?" | tee -a "$sum"
+  cat "$out/e2e_retime_summary.txt" >> "$sum"
 fi
 cat "$sum"
