@@ -159,7 +159,6 @@ class TestFuse:
         assert ply.read_text() == "user's file"
         assert "--overwrite" in capsys.readouterr().err
 
-
     def test_threaded_loading_keeps_order_and_names_the_first_bad_view(self, scene, tmp_path, capsys, monkeypatch):
         from aramvs.pipeline import fuse as fuse_mod
 
