@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
+from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
 
 
@@ -171,6 +172,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
+    # Warp's import and kernel loading overlap with opening the scene and the first reads
+    load_kernels_async(getattr(model, "backend", "torch"), device)
     ds = _open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
     scene = ds.scenes[0]
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)

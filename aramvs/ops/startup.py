@@ -1,0 +1,56 @@
+"""Loading inference's Warp kernels ahead of the first view, on a background thread.
+
+The first Warp op of a process imports and initialises Warp and loads its kernel modules
+(on the 2-core CPU about 0.5 s of the first view's network time; bench/RESULTS.md). Started
+where a command begins, :func:`load_kernels_async` does that while the scene is opened and
+the first views are read, so the first view waits for what is left of it only. The main
+thread's first launch takes the same locks (:mod:`aramvs.kernels._launch`) and so waits for
+a load in progress instead of starting a second one.
+"""
+from __future__ import annotations
+
+import threading
+
+import torch
+
+from aramvs.errors import ConfigError
+from aramvs.runtime import BACKENDS
+
+
+def load_kernels_async(backend: str, device: torch.device | str) -> threading.Thread | None:
+    """Start loading the Warp modules that inference on ``device`` may launch.
+
+    Args:
+        backend: the model's kernel backend ("auto" | "warp" | "torch").
+        device: where the model runs.
+
+    Returns:
+        The started daemon thread (join it to wait), or None for ``backend="torch"``.
+        Nothing is raised from the thread: where Warp cannot run, the first real op
+        reports it (or "auto" falls back to torch) as it would without this.
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "torch":
+        return None
+    dev = torch.device(device)
+    t = threading.Thread(target=_load, args=(dev,), name="aramvs-warp-load", daemon=True)
+    t.start()
+    return t
+
+
+def _load(dev: torch.device) -> None:
+    try:
+        from aramvs.kernels import _launch
+
+        if not _launch.available(dev):
+            return
+        from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses
+        from aramvs.ops._cost_volume_warp import layout
+
+        name = "cpu" if dev.type == "cpu" else f"cuda:{dev.index if dev.index is not None else torch.cuda.current_device()}"
+        cv = cost_volume_planar.cost_volume_fwd_planar if layout(dev) == "planar" else cost_volume.cost_volume_fwd
+        for kernel in (cv, hypotheses.adia_fwd):
+            _launch.preload(kernel, name)
+    except Exception:  # noqa: BLE001 - a head start only; the first real op reports errors
+        return

@@ -1,0 +1,61 @@
+"""aramvs.ops.startup: inference's Warp modules loaded on a background thread."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+
+from aramvs.errors import ConfigError
+from aramvs.kernels import _launch
+from aramvs.ops import homography_warp_variance
+from aramvs.ops.startup import load_kernels_async
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class TestLoadKernelsAsync:
+    def test_torch_backend_starts_nothing(self):
+        assert load_kernels_async("torch", "cpu") is None
+
+    def test_bad_backend_is_a_clear_error(self):
+        with pytest.raises(ConfigError, match="backend must be one of"):
+            load_kernels_async("cuda", "cpu")
+
+    @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp's CPU backend is not installed")
+    def test_loads_the_cost_volume_and_hypothesis_modules(self):
+        # in a fresh process, so that no earlier test has loaded the modules already
+        script = textwrap.dedent("""
+            from aramvs.kernels import _launch
+            from aramvs.ops.startup import load_kernels_async
+            assert not _launch._loaded
+            t = load_kernels_async("auto", "cpu")
+            assert t is not None and t.daemon
+            t.join(timeout=300)
+            assert not t.is_alive()
+            from aramvs.kernels import cost_volume, hypotheses
+            for kernel in (cost_volume.cost_volume_fwd, hypotheses.adia_fwd, hypotheses.regression_fwd):
+                assert (id(kernel.module), "cpu") in _launch._loaded, kernel.key
+            print("OK")
+        """)
+        r = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and r.stdout.strip().endswith("OK"), r.stderr
+
+    @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp's CPU backend is not installed")
+    def test_ops_run_while_it_loads(self):
+        # the main thread's first launch waits on the same lock instead of loading twice
+        g = torch.Generator().manual_seed(0)
+        ref, src = torch.rand(1, 8, 6, 7, generator=g), torch.rand(1, 2, 8, 6, 7, generator=g)
+        proj = torch.eye(4).expand(1, 4, 4).contiguous()
+        depth = torch.linspace(1.0, 2.0, 4).view(1, 4, 1, 1).expand(1, 4, 6, 7).contiguous()
+        t = load_kernels_async("warp", "cpu")
+        out = homography_warp_variance(ref, src, proj, proj.unsqueeze(1).expand(1, 2, 4, 4).contiguous(), depth,
+                                       backend="warp")
+        t.join(timeout=300)
+        assert out.shape == (1, 8, 4, 6, 7) and torch.isfinite(out).all()
+        expected = homography_warp_variance(ref, src, proj, proj.unsqueeze(1).expand(1, 2, 4, 4).contiguous(), depth,
+                                            backend="torch")
+        torch.testing.assert_close(out, expected)
