@@ -34,6 +34,10 @@ def load_kernels_async(backend: str, device: torch.device | str) -> threading.Th
     if backend == "torch":
         return None
     dev = torch.device(device)
+    if dev.type == "cuda" and dev.index is None and torch.cuda.is_available():
+        # the calling thread's current device (torchrun ranks set theirs), not the new
+        # thread's default (device 0)
+        dev = torch.device("cuda", torch.cuda.current_device())
     t = threading.Thread(target=_load, args=(dev,), name="aramvs-warp-load", daemon=True)
     t.start()
     return t
@@ -48,7 +52,7 @@ def _load(dev: torch.device) -> None:
         from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses
         from aramvs.ops._cost_volume_warp import layout
 
-        name = "cpu" if dev.type == "cpu" else f"cuda:{dev.index if dev.index is not None else torch.cuda.current_device()}"
+        name = "cpu" if dev.type == "cpu" else f"cuda:{dev.index}"
         cv = cost_volume_planar.cost_volume_fwd_planar if layout(dev) == "planar" else cost_volume.cost_volume_fwd
         for kernel in (cv, hypotheses.adia_fwd):
             _launch.preload(kernel, name)
