@@ -88,8 +88,14 @@ def available(device: torch.device | str = "cpu") -> bool:
 
 def wp_device(t: torch.Tensor) -> str:
     """Warp device name for a tensor's device ("cpu" or "cuda:N")."""
-    if t.device.type == "cuda":
-        idx = t.device.index if t.device.index is not None else torch.cuda.current_device()
+    return wp_device_name(t.device)
+
+
+def wp_device_name(device: torch.device) -> str:
+    """Warp device name of a torch device ("cpu" or "cuda:N"; "cuda" is the calling thread's
+    current device)."""
+    if device.type == "cuda":
+        idx = device.index if device.index is not None else torch.cuda.current_device()
         return f"cuda:{idx}"
     return "cpu"
 

@@ -25,7 +25,8 @@ def load_kernels_async(backend: str, device: torch.device | str) -> threading.Th
         device: where the model runs.
 
     Returns:
-        The started daemon thread (join it to wait), or None for ``backend="torch"``.
+        The started daemon thread (join it to wait), or None for ``backend="torch"`` or a
+        CUDA device where torch sees none.
         Nothing is raised from the thread: where Warp cannot run, the first real op
         reports it (or "auto" falls back to torch) as it would without this.
     """
@@ -33,17 +34,20 @@ def load_kernels_async(backend: str, device: torch.device | str) -> threading.Th
         raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "torch":
         return None
+    from aramvs.kernels import _launch  # Warp itself is imported by the thread
+
     dev = torch.device(device)
-    if dev.type == "cuda" and dev.index is None and torch.cuda.is_available():
-        # the calling thread's current device (torchrun ranks set theirs), not the new
-        # thread's default (device 0)
-        dev = torch.device("cuda", torch.cuda.current_device())
-    t = threading.Thread(target=_load, args=(dev,), name="aramvs-warp-load", daemon=True)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        return None  # the first op reports it
+    # named here: "cuda" is this thread's current device (torchrun ranks set theirs), not
+    # the new thread's default (device 0)
+    name = _launch.wp_device_name(dev)
+    t = threading.Thread(target=_load, args=(torch.device(name), name), name="aramvs-warp-load", daemon=True)
     t.start()
     return t
 
 
-def _load(dev: torch.device) -> None:
+def _load(dev: torch.device, name: str) -> None:
     try:
         from aramvs.kernels import _launch
 
@@ -52,7 +56,6 @@ def _load(dev: torch.device) -> None:
         from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses
         from aramvs.ops._cost_volume_warp import layout
 
-        name = "cpu" if dev.type == "cpu" else f"cuda:{dev.index}"
         cv = cost_volume_planar.cost_volume_fwd_planar if layout(dev) == "planar" else cost_volume.cost_volume_fwd
         for kernel in (cv, hypotheses.adia_fwd):
             _launch.preload(kernel, name)
