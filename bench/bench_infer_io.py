@@ -35,13 +35,12 @@ def _median_ms(fn, reps: int) -> float:
 def _read_all_ms(args, workers: int) -> float:
     """Wall ms a view of reading every item of the scene as ``infer_scene`` does (its image
     cache, fresh; ``workers`` Prefetcher threads, as far ahead), in order."""
-    from aramvs.pipeline._infer_io import Prefetcher
-    from aramvs.pipeline.infer import InferConfig, _load_item, _open_scene
+    from aramvs.pipeline.infer import InferConfig, _open_scene, _reader
 
     ds = _open_scene(Path(args.scene), Path(tempfile.gettempdir()) / "bench_infer_io_unused",
                      InferConfig(num_src=args.num_src, max_size=args.max_size))
     t0 = time.perf_counter()
-    p = Prefetcher(lambda i: _load_item(ds, i, False), range(len(ds)), depth=max(2, workers), workers=workers)
+    p = _reader(ds, range(len(ds)), False, workers)
     for _ in p:
         pass
     p.close()

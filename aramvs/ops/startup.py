@@ -42,14 +42,16 @@ def load_kernels_async(backend: str, device: torch.device | str) -> threading.Th
     # named here: "cuda" is this thread's current device (torchrun ranks set theirs), not
     # the new thread's default (device 0)
     name = _launch.wp_device_name(dev)
-    t = threading.Thread(target=_load, args=(torch.device(name), name), name="aramvs-warp-load", daemon=True)
+    t = threading.Thread(target=_load, args=(name,), name="aramvs-warp-load", daemon=True)
     t.start()
     return t
 
 
-def _load(dev: torch.device, name: str) -> None:
+def _load(name: str) -> None:
     try:
         from aramvs.kernels import _launch
+
+        dev = torch.device(name)
 
         if not _launch.available(dev):
             return

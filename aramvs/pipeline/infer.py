@@ -193,10 +193,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
     threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
-    # as many readers as writers: on a GPU one thread decoding each reference's new images
-    # was slower than the network (bench/RESULTS.md, the H200 re-time)
-    reader = Prefetcher(lambda i: _load_item(ds, i, pin), todo, depth=max(2, threads) if threads else 0,
-                        workers=threads)
+    reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
     try:
         for i, item in reader:
@@ -222,6 +219,14 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         if bar is not None:
             bar.close()
     return [records[i] for i in indices]
+
+
+def _reader(ds, indices, pin: bool, threads: int) -> Prefetcher:
+    """The items ``indices`` of ``ds`` read ahead on ``threads`` threads (0: in the calling
+    thread). As many readers as writers: on a GPU one thread decoding each reference's new
+    images was slower than the network (bench/RESULTS.md, the H200 re-time)."""
+    return Prefetcher(lambda i: _load_item(ds, i, pin), indices, depth=max(2, threads) if threads else 0,
+                      workers=threads)
 
 
 def _load_item(ds, index: int, pin: bool) -> dict:
