@@ -105,6 +105,14 @@ def resolve_device(name: str):
     return setup(name)
 
 
+def timing_line(t: dict) -> str:
+    """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings)."""
+    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
+    return (f"  of which: setup {t['setup']:.2f} s, waiting for reads {t['read_wait']:.2f} s, network "
+            f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
+            f"copies and checks {max(other, 0.0):.2f} s")
+
+
 def run(args) -> int:
     from aramvs.pipeline.infer import InferConfig, infer_scene, summary_table
     from aramvs import distributed
@@ -119,8 +127,10 @@ def run(args) -> int:
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
                       io_threads=args.io_threads)
     t0 = time.perf_counter()
+    timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,
-                          world_size=info.world_size, progress=not args.no_progress, model_id=model_id)
+                          world_size=info.world_size, progress=not args.no_progress, model_id=model_id,
+                          timings=timings)
     wall = time.perf_counter() - t0
     records = distributed.gather_records(records, info)
     if info.is_main:
@@ -130,6 +140,8 @@ def run(args) -> int:
             ranks = f" ({info.world_size} ranks together)" if info.world_size > 1 else ""
             print(f"end to end (opening the scene, reading images, network, writing files): {wall:.1f} s, "
                   f"{1000 * wall / done:.0f} ms a view{ranks}")
+            if timings:
+                print(timing_line(timings))
         print(f"depth maps in {args.out}/depth_est, confidence in {args.out}/confidence")
     distributed.teardown(info)
     return 0

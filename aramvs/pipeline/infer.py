@@ -142,7 +142,7 @@ def _check_fingerprint(out: Path, fingerprint: dict, rank: int) -> None:
 
 def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: InferConfig = InferConfig(), *,
                 device: torch.device | str = "cpu", rank: int = 0, world_size: int = 1, progress: bool = True,
-                model_id: str | None = None) -> list[dict]:
+                model_id: str | None = None, timings: dict | None = None) -> list[dict]:
     """Run the model on every view of a scene and write the outputs (see module docstring).
 
     Steps: open the scene (:func:`_open_scene`), prepare the output folder and refuse one
@@ -164,11 +164,20 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         model_id: identifies the weights (e.g. the checkpoint's sha256). With the model and
             inference settings it is recorded in ``OUT/infer_config.json``; resuming into a
             folder made with other settings is refused instead of mixing results.
+        timings: if given, filled with where the wall time went, in seconds: ``setup``
+            (opening the scene, the output folder, moving the model), ``read_wait`` (the
+            loop waiting for the next item; the reading itself without I/O threads),
+            ``network`` (the views' network times), ``write_wait`` (blocked on the writers'
+            full queue; the writing itself without I/O threads), ``drain`` (the writes left
+            after the last view) and ``total``; the rest of ``total`` is the copies to the
+            host and the checks between.
 
     Returns:
         One record per view of this shard: view, status ("done" | "skipped"), seconds,
         peak_mb, size.
     """
+    t_start = time.perf_counter()
+    clock = {"read_wait": 0.0, "network": 0.0, "write_wait": 0.0, "drain": 0.0}
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
@@ -195,23 +204,35 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
     reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
+    clock["setup"] = time.perf_counter() - t_start
     try:
+        t_wait = time.perf_counter()
         for i, item in reader:
+            clock["read_wait"] += time.perf_counter() - t_wait
             _, vid, srcs = ds.items[i]
             n, _, H, W = item["images"].shape
             _check_memory(vid, H, W, n, model, device, config.memory_fraction)
             res, secs, peak = _run_network(model, item, device, config.amp, vid)
+            clock["network"] += secs
             arrays = _view_arrays(item, ds.plan(i), res, config)
             del res
             rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
                    "sources": list(srcs), "device": str(device)}
             records[i] = rec
+            t_submit = time.perf_counter()
             writer.submit(vid, partial(_write_view, out, vid, arrays, scene.views[vid].camera, config),
                           partial(_log_record, log, rec))
+            clock["write_wait"] += time.perf_counter() - t_submit
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(view=vid, s=f"{secs:.2f}")
+            t_wait = time.perf_counter()
+        t_drain = time.perf_counter()
         writer.finish()
+        clock["drain"] = time.perf_counter() - t_drain
+        clock["total"] = time.perf_counter() - t_start
+        if timings is not None:
+            timings.update(clock)
     finally:
         reader.close()
         writer.close()

@@ -248,12 +248,42 @@ class TestInferIOThreads:
             assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(outs[n]),
                         "--io-threads", str(n), *ARGS]) == 0
             printed = capsys.readouterr().out
-            assert "end to end" in printed and "ms a view" in printed
+            assert "end to end" in printed and "ms a view" in printed and "waiting for writes" in printed
         a, b = _files(outs[0]), _files(outs[3])
         assert len([k for k in a if k.endswith(".pfm")]) == 12
         assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
         logged = [line for line in (outs[3] / "infer_log.jsonl").read_text().splitlines() if line]
         assert len(logged) == 6
+
+    @pytest.mark.parametrize("threads", [0, 2])
+    def test_timings_add_up(self, scene, ckpt, tmp_path, threads, monkeypatch):
+        """Each part is measured, none is negative, and together they do not exceed the
+        total; a slow writer shows up as waiting for writes (threads) or as the writing
+        itself (none), not as network time."""
+        import time as time_mod
+
+        import aramvs.pipeline.infer as infer_mod
+        from aramvs.checkpoint import build_model, load_checkpoint
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        real = infer_mod._write_view
+        monkeypatch.setattr(infer_mod, "_write_view", lambda *a, **k: (time_mod.sleep(0.2), real(*a, **k)))
+        model = build_model(load_checkpoint(ckpt), backend="torch").eval()
+        t: dict = {}
+        recs = infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=threads, previews=False),
+                           progress=False, timings=t)
+        assert set(t) == {"setup", "read_wait", "network", "write_wait", "drain", "total"}
+        assert all(v >= 0 for v in t.values())
+        parts = t["setup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
+        assert parts <= t["total"] + 1e-6
+        assert t["network"] == pytest.approx(sum(r["seconds"] for r in recs))
+        # six views of 0.2 s writing each: in the calling thread, or queued behind two writers
+        waited = t["write_wait"] + t["drain"]
+        assert waited >= (1.15 if threads == 0 else 0.2)
+        from aramvs.cli.infer import timing_line
+
+        line = timing_line(t)
+        assert "network" in line and "last writes" in line
 
     def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
                                                                        capsys):
