@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("synthetic data rendered on the fly (instead of --data)")
     g.add_argument("--synth", default=None,
                    help="comma-separated world families to stream: objects, room, outdoor, weak (e.g. all four)")
+    g.add_argument("--synth-weights", default=None,
+                   help="relative frequency of each --synth family in training, comma-separated in the same "
+                        "order, e.g. 1,1,1,2 (default: equal; validation takes the families in turn)")
     g.add_argument("--synth-size", default="640x512", help="streamed image size WxH, multiples of 64 (default 640x512)")
     g.add_argument("--synth-views", type=int, default=12, help="views rendered per streamed scene (default 12)")
     g.add_argument("--synth-pool", type=int, default=32, help="streamed scenes held at once (default 32)")
@@ -122,6 +125,18 @@ def _curriculum(text: str) -> tuple[int, ...]:
         raise ConfigError(f"--curriculum must be 'authors', 'none' or comma-separated stage counts, got {text!r}") from None
 
 
+def parse_weights(text: str | None) -> tuple[float, ...] | None:
+    """--synth-weights "1,1,1,2" -> (1.0, 1.0, 1.0, 2.0); None stays None."""
+    if text is None:
+        return None
+    from aramvs.errors import ConfigError
+
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--synth-weights must be numbers separated by commas, e.g. 1,1,1,2, got {text!r}") from None
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -167,7 +182,8 @@ def run(args) -> int:
 
             synth = tuple(WORLD_FAMILIES)
         cfg = TrainConfig(
-            data=tuple(args.data), out_dir=args.out, synth=synth, synth_size=parse_size(args.synth_size),
+            data=tuple(args.data), out_dir=args.out, synth=synth, synth_weights=parse_weights(args.synth_weights),
+            synth_size=parse_size(args.synth_size),
             synth_views=args.synth_views, synth_pool=args.synth_pool, synth_uses=args.synth_uses,
             synth_workers=args.synth_workers, samples_per_epoch=args.samples_per_epoch, val_every=args.val_every,
             val_scenes=args.val_scenes, val_refs=args.val_refs, rmsprop_alpha=args.rmsprop_alpha,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +24,10 @@ class TrainConfig:
         synth: world families rendered on the fly on the training device
             (:mod:`aramvs.synth.stream`), e.g. ("objects", "room", "outdoor", "weak");
             () = none. Cannot be combined with ``data``.
+        synth_weights: relative frequency of each ``synth`` family in the training stream
+            (one non-negative number per family; None: equal). The validation items take
+            the families in turn whatever the weights, so runs with other mixes keep
+            comparable curves.
         synth_size: (width, height) of the streamed images.
         synth_views: views rendered per streamed scene.
         synth_pool: streamed scenes held at once.
@@ -87,6 +92,7 @@ class TrainConfig:
     data: tuple[str, ...]
     out_dir: str
     synth: tuple[str, ...] = ()
+    synth_weights: tuple[float, ...] | None = None
     synth_size: tuple[int, int] = (640, 512)
     synth_views: int = 12
     synth_pool: int = 32
@@ -159,6 +165,13 @@ class TrainConfig:
             bad = [f for f in self.synth if f not in WORLD_FAMILIES]
             if bad:
                 raise ConfigError(f"train: --synth families must be some of {WORLD_FAMILIES}, got {bad}")
+            if self.synth_weights is not None:
+                ws = self.synth_weights
+                if (not isinstance(ws, tuple) or len(ws) != len(self.synth)
+                        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                               or x < 0 for x in ws) or not sum(ws) > 0):
+                    raise ConfigError(f"train: --synth-weights must be one number >= 0 per --synth family "
+                                      f"({len(self.synth)}: {','.join(self.synth)}), not all 0, got {ws!r}")
             w, h = self.synth_size
             if w % 64 or h % 64 or w < 64 or h < 64:
                 raise ConfigError(f"train: --synth-size must be multiples of 64, got {w}x{h}")
@@ -166,6 +179,8 @@ class TrainConfig:
                 raise ConfigError(f"train: --num-src ({self.num_src}) must be below --synth-views "
                                   f"({self.synth_views}): a streamed scene needs a reference view and "
                                   f"num_src sources")
+        if self.synth_weights is not None and not self.synth:
+            raise ConfigError("train: --synth-weights weights the --synth families and needs --synth")
         if self.val_every and not self.synth:
             raise ConfigError("train: --val-every validates on streamed synthetic scenes and needs --synth")
         if not 0.0 < self.rmsprop_alpha < 1.0:
@@ -196,8 +211,9 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        for k in ("data", "curriculum", "synth", "synth_size"):
-            d[k] = list(d[k])
+        for k in ("data", "curriculum", "synth", "synth_size", "synth_weights"):
+            if d[k] is not None:
+                d[k] = list(d[k])
         return d
 
     @classmethod

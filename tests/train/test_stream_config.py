@@ -89,3 +89,59 @@ class TestValidator:
         for key in ("e1", "e3", "epe"):
             assert math.isfinite(out["all"][key]) and out["all"][key] >= 0
         assert out["all"]["e3"] <= out["all"]["e1"]
+
+
+class TestSynthWeights:
+    def test_weights_reach_the_training_stream(self):
+        from aramvs.synth.stream import scene_config
+
+        cfg = TrainConfig(synth_weights=(0.0, 1.0), **SYNTH)
+        s = stream_config(cfg, seed=3)
+        assert s.weights == (0.0, 1.0)
+        # a family of weight 0 is never drawn; with equal weights both are
+        assert {scene_config(s, k).family for k in range(40)} == {"weak"}
+        equal = stream_config(TrainConfig(**SYNTH), seed=3)
+        assert equal.weights is None
+        assert {scene_config(equal, k).family for k in range(40)} == {"objects", "weak"}
+
+    def test_mix_follows_the_weights(self):
+        from aramvs.synth.stream import scene_config
+
+        s = stream_config(TrainConfig(synth_weights=(1, 3), **SYNTH), seed=5)
+        weak = sum(scene_config(s, k).family == "weak" for k in range(2000))
+        assert 0.70 < weak / 2000 < 0.80  # 3 of 4
+
+    def test_validation_items_do_not_follow_the_weights(self):
+        """The curves of runs with other mixes stay comparable: the same validation scenes."""
+        a = Validator(TrainConfig(**SYNTH), torch.device("cpu"), amp=False).items
+        b = Validator(TrainConfig(synth_weights=(0.0, 1.0), **{**SYNTH, "val_scenes": 2}),
+                      torch.device("cpu"), amp=False).items
+        assert {x["scene"].rsplit("_s", 1)[0] for x in b} == {"objects", "weak"}
+        assert [x["scene"] for x in a] == [y["scene"] for y in b[:len(a)]]
+        assert all(torch.equal(x["images"], y["images"]) for x, y in zip(a, b))
+
+    @pytest.mark.parametrize("bad", [(1.0,), (1.0, -1.0), (0.0, 0.0), (1.0, float("nan")), (True, 1.0),
+                                     (1.0, "2")])
+    def test_bad_weights_name_the_flag(self, bad):
+        with pytest.raises(ConfigError, match="--synth-weights"):
+            TrainConfig(synth_weights=bad, **SYNTH)
+
+    def test_weights_need_synth(self):
+        with pytest.raises(ConfigError, match="--synth-weights"):
+            TrainConfig(synth_weights=(1.0,), **{**SYNTH, "synth": (), "data": ("scenes:d",)})
+
+    def test_round_trip_through_the_stored_settings(self):
+        cfg = TrainConfig(synth_weights=(1.0, 2.5), **SYNTH)
+        d = cfg.to_dict()
+        assert d["synth_weights"] == [1.0, 2.5]
+        assert TrainConfig.from_dict(d) == cfg
+        assert TrainConfig.from_dict(TrainConfig(**SYNTH).to_dict()).synth_weights is None
+
+    def test_cli_flag(self, tmp_path):
+        from aramvs.cli.train import parse_weights
+
+        assert parse_weights("1,1,2") == (1.0, 1.0, 2.0)
+        assert parse_weights(None) is None
+        with pytest.raises(ConfigError, match="--synth-weights"):
+            parse_weights("1,x")
+
