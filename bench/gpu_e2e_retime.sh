@@ -25,6 +25,7 @@ for cfg in "${cfgs[@]}"; do
     --planes dtu_test --max-size "$3" --no-progress >> "$log" 2>&1
   echo "infer $cfg: exit $?, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
   grep -E 'end to end' "$log" | tail -1 >> "$sum"
+  grep -E '^  of which' "$log" | tail -1 >> "$sum"
   python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$cfg" >> "$sum"
 done
 for pair in "torch_off_1280 warp_off_1280" "torch_off_1280 warp_bf16_1280" "torch_notf32_1280 warp_notf32_1280" \
