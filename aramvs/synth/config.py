@@ -33,6 +33,15 @@ FAMILIES = ("dtu_ring", "indoor", "sphere", "plane", "objects", "room", "outdoor
 WORLD_FAMILIES = ("objects", "room", "outdoor", "weak")
 
 
+def weights_valid(weights, families) -> bool:
+    """Whether ``weights`` are relative frequencies of ``families``: one finite number >= 0
+    per family (no bools), not all 0."""
+    return (isinstance(weights, tuple) and len(weights) == len(families)
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
+                    for x in weights)
+            and sum(weights) > 0)
+
+
 @dataclass(frozen=True)
 class SynthConfig:
     """Everything that defines a synthetic scene; the same config and seed give identical files.

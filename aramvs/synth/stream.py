@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError
-from aramvs.synth.config import WORLD_FAMILIES, SynthConfig, preset
+from aramvs.synth.config import WORLD_FAMILIES, SynthConfig, preset, weights_valid
 from aramvs.synth.splits import SPLITS
 
 
@@ -76,8 +76,7 @@ class StreamConfig:
     def __post_init__(self):
         if not self.families or any(f not in WORLD_FAMILIES for f in self.families):
             raise ConfigError(f"stream families must be some of {WORLD_FAMILIES}, got {self.families}")
-        if self.weights is not None and (len(self.weights) != len(self.families) or min(self.weights) < 0
-                                         or sum(self.weights) <= 0):
+        if self.weights is not None and not weights_valid(self.weights, self.families):
             raise ConfigError(f"stream weights must be one non-negative number per family, got {self.weights}")
         w, h = self.size
         if w < 64 or h < 64:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -160,18 +159,15 @@ class TrainConfig:
         if not self.log_name or "/" in self.log_name or "\\" in self.log_name or self.log_name.startswith("."):
             raise ConfigError(f"train: log_name must be a plain file name, got {self.log_name!r}")
         if self.synth:
-            from aramvs.synth.config import WORLD_FAMILIES
+            from aramvs.synth.config import WORLD_FAMILIES, weights_valid
 
             bad = [f for f in self.synth if f not in WORLD_FAMILIES]
             if bad:
                 raise ConfigError(f"train: --synth families must be some of {WORLD_FAMILIES}, got {bad}")
-            if self.synth_weights is not None:
-                ws = self.synth_weights
-                if (not isinstance(ws, tuple) or len(ws) != len(self.synth)
-                        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
-                               or x < 0 for x in ws) or not sum(ws) > 0):
-                    raise ConfigError(f"train: --synth-weights must be one number >= 0 per --synth family "
-                                      f"({len(self.synth)}: {','.join(self.synth)}), not all 0, got {ws!r}")
+            if self.synth_weights is not None and not weights_valid(self.synth_weights, self.synth):
+                raise ConfigError(f"train: --synth-weights must be one number >= 0 per --synth family "
+                                  f"({len(self.synth)}: {','.join(self.synth)}), not all 0, "
+                                  f"got {self.synth_weights!r}")
             w, h = self.synth_size
             if w % 64 or h % 64 or w < 64 or h < 64:
                 raise ConfigError(f"train: --synth-size must be multiples of 64, got {w}x{h}")

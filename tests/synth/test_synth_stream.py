@@ -63,6 +63,13 @@ class TestStream:
         with pytest.raises(ConfigError, match=r"src_pool \(5\) must be at least num_src \(6\)"):
             StreamConfig(num_src=6)
 
+    @pytest.mark.parametrize("bad", [(1.0,), (1.0, -0.5), (0.0, 0.0), (1.0, float("nan")), (float("inf"), 1.0),
+                                     (True, 1.0), [1.0, 1.0]])
+    def test_bad_weights(self, bad):
+        """Refused when the config is made, not deep inside the sampler."""
+        with pytest.raises(ConfigError, match="weights"):
+            StreamConfig(families=("objects", "room"), weights=bad)
+
     def test_more_sources_than_the_default_pool(self):
         """num_src above the default src_pool of 5 (e.g. `aramvs adapt --adapt-num-src 6
         --synth-ratio 0.25`) widens the pool instead of leaving no usable reference."""

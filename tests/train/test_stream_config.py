@@ -137,7 +137,7 @@ class TestSynthWeights:
         assert TrainConfig.from_dict(d) == cfg
         assert TrainConfig.from_dict(TrainConfig(**SYNTH).to_dict()).synth_weights is None
 
-    def test_cli_flag(self, tmp_path):
+    def test_cli_flag(self):
         from aramvs.cli.train import parse_weights
 
         assert parse_weights("1,1,2") == (1.0, 1.0, 2.0)
