@@ -19,6 +19,9 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
   torch's intra-op thread count at each call.
 * ``ARAMVS_DIST_TIMEOUT_MIN`` (``dist_timeout_min``): timeout of torchrun collectives, in
   minutes. Default 120.
+* ``ARAMVS_CUDA_CHANNELS_LAST`` (``cuda_channels_last``): on CUDA, run the feature network's
+  2D and the 3D U-Nets' convolutions on channels-last memory (``1``/``on``) or not
+  (``0``/``off``). Default off. On the CPU the fused inference path always does (oneDNN).
 
 This module is the bottom of the house: it imports nothing of aramvs but the error types, so
 every layer, the Warp kernels included, may ask it.
@@ -49,7 +52,10 @@ ENV = {
     "cv_chunk": "ARAMVS_CV_CHUNK",
     "cpu_threads": "ARAMVS_CPU_THREADS",
     "dist_timeout_min": "ARAMVS_DIST_TIMEOUT_MIN",
+    "cuda_channels_last": "ARAMVS_CUDA_CHANNELS_LAST",
 }
+
+_TRUE, _FALSE = ("1", "on", "true", "yes"), ("0", "off", "false", "no")
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,7 @@ class RuntimeConfig:
         cpu_threads: threads for tiled Warp CPU launches; None follows
             ``torch.get_num_threads()`` at each call.
         dist_timeout_min: timeout of torchrun collectives in minutes (> 0).
+        cuda_channels_last: on CUDA, the 2D and 3D convolutions on channels-last memory.
     """
 
     backend: str = "auto"
@@ -72,6 +79,7 @@ class RuntimeConfig:
     cv_chunk: int = 8
     cpu_threads: int | None = None
     dist_timeout_min: float = 120.0
+    cuda_channels_last: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -86,6 +94,8 @@ class RuntimeConfig:
         m = self.dist_timeout_min
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) or m <= 0:
             raise ConfigError(f"{_name('dist_timeout_min')} must be a number of minutes > 0, got {m!r}")
+        if not isinstance(self.cuda_channels_last, bool):
+            raise ConfigError(f"{_name('cuda_channels_last')} must be a bool, got {self.cuda_channels_last!r}")
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> "RuntimeConfig":
@@ -106,6 +116,8 @@ class RuntimeConfig:
                 kw[field] = _parse(var, raw, int)
             elif field == "dist_timeout_min":
                 kw[field] = _parse(var, raw, float)
+            elif field == "cuda_channels_last":
+                kw[field] = _parse_bool(var, raw)
             else:
                 kw[field] = raw
         return cls(**kw)
@@ -120,6 +132,13 @@ def _parse(var: str, raw: str, kind):
         return kind(raw)
     except ValueError:
         raise ConfigError(f"{var} must be {'an integer' if kind is int else 'a number'}, got {raw!r}") from None
+
+
+def _parse_bool(var: str, raw: str) -> bool:
+    low = raw.lower()
+    if low in _TRUE or low in _FALSE:
+        return low in _TRUE
+    raise ConfigError(f"{var} must be one of {_TRUE + _FALSE}, got {raw!r}")
 
 
 _lock = threading.Lock()

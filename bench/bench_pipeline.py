@@ -7,9 +7,12 @@ is 0.61 s and 5386 MB per view at 1280x960 with 7 views on an RTX 2080 Ti class 
   python -m bench.bench_pipeline --device cuda
   python -m bench.bench_pipeline --device cpu --infer 640x512:3 --train 320x256:3
   python -m bench.bench_pipeline --device cuda --amp off,bf16 --train-batch 4 --json r.json
+  python -m bench.bench_pipeline --device cuda --amp bf16 --channels-last off,on --train ''
 
 Every (AMP, backend) pair runs in the same process, so the warp/torch ratios of the table
-compare like with like; --json writes the bench/results/ record (card, driver, torch and
+compare like with like; ``--channels-last off,on`` adds the CUDA memory-format A/B (the
+runtime setting ``cuda_channels_last``, see aramvs.runtime) in the same process, with each
+"on" row's largest final-depth difference from its "off" twin; --json writes the bench/results/ record (card, driver, torch and
 warp versions, commit, rows of what / backend / amp / ms / peak_mib).
 """
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pathlib import Path
 import torch
 
 from aramvs.bench.harness import PeakMemory, device_name, time_ms
+from aramvs.runtime import override
 
 
 def arc_views(B: int, N: int, H: int, W: int, *, radius=600.0, step_deg=8.0, device="cpu"):
@@ -101,12 +105,17 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", default="torch,warp")
     ap.add_argument("--reps", type=int, default=0)
     ap.add_argument("--amp", default="off", help="comma list of off,bf16 (bf16 autocast: CUDA only)")
+    ap.add_argument("--channels-last", default="off",
+                    help="comma list of off,on: CUDA convolutions on channels-last memory (A/B)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as a bench/results JSON")
     args = ap.parse_args(argv)
     amps = [a.strip() for a in args.amp.split(",") if a.strip()]
     bad = [a for a in amps if a not in ("off", "bf16")]
     if bad or not amps:
         ap.error(f"--amp: expected a comma list of off,bf16, got {args.amp!r}")
+    mems = [m.strip() for m in args.channels_last.split(",") if m.strip()]
+    if not mems or any(m not in ("off", "on") for m in mems):
+        ap.error(f"--channels-last: expected a comma list of off,on, got {args.channels_last!r}")
     dev = torch.device(args.device)
     reps = args.reps or (10 if dev.type == "cuda" else 2)
     rows = []
@@ -115,22 +124,28 @@ def main(argv=None) -> int:
     if args.infer:
         H, W, N = _size(args.infer)
         planes = tuple(int(x) for x in args.infer_planes.split(","))
-        for amp in amps:
-            for backend in args.backends.split(","):
-                model = ARAIMVSNet(ModelConfig(num_planes=planes), backend=backend).to(dev).eval()
-                inp = arc_views(1, N, H, W, device=dev)
-                with torch.no_grad(), _autocast(amp, dev):
+        depth_off = {}
+        for amp, backend, mem in ((a, k, m) for a in amps for k in args.backends.split(",") for m in mems):
+            torch.manual_seed(0)
+            model = ARAIMVSNet(ModelConfig(num_planes=planes), backend=backend).to(dev).eval()
+            inp = arc_views(1, N, H, W, device=dev)
+            with override(cuda_channels_last=mem == "on"), torch.no_grad(), _autocast(amp, dev):
+                depth = model(*inp)["depth"].float()
+                with PeakMemory(dev) as pm:
                     model(*inp)
-                    with PeakMemory(dev) as pm:
-                        model(*inp)
-                    ms, _ = time_ms(lambda: model(*inp), dev, reps=reps, warmup=1)
-                rows.append((f"infer {W}x{H} N={N} planes {planes}", backend, amp, ms, pm.mb))
-                print(rows[-1], file=sys.stderr, flush=True)
-                del model, inp
+                ms, _ = time_ms(lambda: model(*inp), dev, reps=reps, warmup=1)
+            diff = "-"
+            if mem == "off":
+                depth_off[(amp, backend)] = depth
+            elif (amp, backend) in depth_off:
+                diff = f"{(depth - depth_off[(amp, backend)]).abs().max().item():.3g}"
+            rows.append((f"infer {W}x{H} N={N} planes {planes}", backend, amp, mem, ms, pm.mb, diff))
+            print(rows[-1], file=sys.stderr, flush=True)
+            del model, inp, depth
     if args.train:
         H, W, N = _size(args.train)
-        for B, amp, backend in ((int(b), a, k) for b in args.train_batch.split(",") for a in amps
-                                for k in args.backends.split(",")):
+        for B, amp, backend, mem in ((int(b), a, k, m) for b in args.train_batch.split(",") for a in amps
+                                     for k in args.backends.split(",") for m in mems):
             torch.manual_seed(0)
             model = ARAIMVSNet(ModelConfig(), backend=backend).to(dev).train()
             opt = torch.optim.RMSprop(model.parameters(), lr=6e-4, weight_decay=1e-3)
@@ -138,7 +153,7 @@ def main(argv=None) -> int:
             gt = torch.full((B, H, W), 600.0, device=dev)
 
             def step():
-                with _autocast(amp, dev):
+                with override(cuda_channels_last=mem == "on"), _autocast(amp, dev):
                     out = model(*inp)
                     loss, _ = mvs_loss(out, gt, None, model.config)
                 opt.zero_grad(set_to_none=True)
@@ -149,21 +164,25 @@ def main(argv=None) -> int:
             with PeakMemory(dev) as pm:
                 step()
             ms, _ = time_ms(step, dev, reps=reps, warmup=1)
-            rows.append((f"train step {W}x{H} N={N} B={B} planes (16,48,16,8)", backend, amp, ms, pm.mb))
+            rows.append((f"train step {W}x{H} N={N} B={B} planes (16,48,16,8)", backend, amp, mem, ms, pm.mb, "-"))
             print(rows[-1], file=sys.stderr, flush=True)
             del model, opt, inp
     print(f"device: {device_name(dev)}; torch {torch.__version__}; date {date.today()}")
-    torch_ms = {(w, a): ms for w, b, a, ms, _ in rows if b == "torch"}
-    print("| what | backend | amp | ms | peak MiB | torch/this |\n|---|---|---|---|---|---|")
-    for what, b, a, ms, mb in rows:
-        ref = torch_ms.get((what, a))
+    torch_ms = {(w, a, m): ms for w, b, a, m, ms, _, _ in rows if b == "torch"}
+    off_ms = {(w, b, a): ms for w, b, a, m, ms, _, _ in rows if m == "off"}
+    print("| what | backend | amp | channels-last | ms | peak MiB | torch/this | off/on | depth diff |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for what, b, a, m, ms, mb, diff in rows:
+        ref, off = torch_ms.get((what, a, m)), off_ms.get((what, b, a))
         ratio = f"{ref / ms:.2f}x" if ref else "-"
-        print(f"| {what} | {b} | {a} | {ms:.1f} | {mb:.0f} | {ratio} |")
+        speedup = f"{off / ms:.2f}x" if off and m == "on" else "-"
+        print(f"| {what} | {b} | {a} | {m} | {ms:.1f} | {mb:.0f} | {ratio} | {speedup} | {diff} |")
     if args.json:
         rec = _versions(dev)
         rec["source"] = "python -m bench.bench_pipeline " + " ".join(argv if argv is not None else sys.argv[1:])
-        rec["rows"] = [{"what": w, "backend": b, "amp": a, "ms": round(ms, 2), "peak_mib": round(mb)}
-                       for w, b, a, ms, mb in rows]
+        rec["rows"] = [{"what": w, "backend": b, "amp": a, "channels_last": m, "ms": round(ms, 2),
+                        "peak_mib": round(mb), "depth_diff_vs_off": None if d == "-" else float(d)}
+                       for w, b, a, m, ms, mb, d in rows]
         args.json.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.json.with_suffix(args.json.suffix + ".tmp")
         tmp.write_text(json.dumps(rec, indent=1) + "\n")

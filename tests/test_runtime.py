@@ -20,15 +20,21 @@ class TestFromEnv:
     def test_defaults(self):
         assert RuntimeConfig.from_env({}) == RuntimeConfig()
         cfg = RuntimeConfig()
-        assert (cfg.backend, cfg.cv_layout, cfg.cv_chunk, cfg.cpu_threads, cfg.dist_timeout_min) == \
-            ("auto", None, 8, None, 120.0)
+        assert (cfg.backend, cfg.cv_layout, cfg.cv_chunk, cfg.cpu_threads, cfg.dist_timeout_min,
+                cfg.cuda_channels_last) == ("auto", None, 8, None, 120.0, False)
 
     def test_every_variable(self):
         cfg = RuntimeConfig.from_env({"ARAMVS_BACKEND": "torch", "ARAMVS_CV_LAYOUT": "planar",
                                       "ARAMVS_CV_CHUNK": "16", "ARAMVS_CPU_THREADS": "3",
-                                      "ARAMVS_DIST_TIMEOUT_MIN": "7.5", "UNRELATED": "x"})
+                                      "ARAMVS_DIST_TIMEOUT_MIN": "7.5", "ARAMVS_CUDA_CHANNELS_LAST": "on",
+                                      "UNRELATED": "x"})
         assert cfg == RuntimeConfig(backend="torch", cv_layout="planar", cv_chunk=16, cpu_threads=3,
-                                    dist_timeout_min=7.5)
+                                    dist_timeout_min=7.5, cuda_channels_last=True)
+
+    @pytest.mark.parametrize("raw,value", [("1", True), ("On", True), ("true", True), ("0", False),
+                                           ("off", False), ("NO", False)])
+    def test_channels_last_spellings(self, raw, value):
+        assert RuntimeConfig.from_env({"ARAMVS_CUDA_CHANNELS_LAST": raw}).cuda_channels_last is value
 
     def test_empty_values_keep_defaults(self):
         assert RuntimeConfig.from_env({"ARAMVS_CV_LAYOUT": "", "ARAMVS_CPU_THREADS": " "}) == RuntimeConfig()
@@ -37,6 +43,7 @@ class TestFromEnv:
         ("ARAMVS_BACKEND", "cuda"), ("ARAMVS_CV_LAYOUT", "nhwc"), ("ARAMVS_CV_CHUNK", "5"),
         ("ARAMVS_CV_CHUNK", "eight"), ("ARAMVS_CPU_THREADS", "0"), ("ARAMVS_CPU_THREADS", "1.5"),
         ("ARAMVS_DIST_TIMEOUT_MIN", "-1"), ("ARAMVS_DIST_TIMEOUT_MIN", "nan"), ("ARAMVS_DIST_TIMEOUT_MIN", "soon"),
+        ("ARAMVS_CUDA_CHANNELS_LAST", "2"), ("ARAMVS_CUDA_CHANNELS_LAST", "nhwc"),
     ])
     def test_bad_values_name_the_variable(self, var, value):
         with pytest.raises(ConfigError, match=var):

@@ -28,6 +28,7 @@ from torch import nn
 from aramvs.model import fused
 from aramvs.model.config import ModelConfig
 from aramvs.model.layers import ConvBNReLU2d, DeconvBNReLU2d
+from aramvs.runtime import runtime
 
 
 class EncoderDownsampleBlock(nn.Module):
@@ -102,13 +103,21 @@ class ASPFNet(nn.Module):
         self.dub3 = DecoderUpsampleBlock(c4, c2, stride=2, skip=True)
         self.dub4 = DecoderUpsampleBlock(c2, c1, stride=2, skip=True)
 
+    def wants_channels_last(self, device: torch.device) -> bool:
+        """Whether :meth:`forward` runs its convolutions on channels-last maps on ``device``:
+        the fused inference path on the CPU, and on CUDA when the runtime setting
+        ``cuda_channels_last`` asks for it."""
+        if device.type == "cuda":
+            return runtime().cuda_channels_last
+        return device.type == "cpu" and fused.active(self.edb1.down[1])
+
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         if images.dim() != 4 or images.shape[1] != 3:
             raise ValueError(f"ASPFNet expects images [B, 3, H, W], got {list(images.shape)}")
         H, W = images.shape[-2:]
         if H % 8 or W % 8:
             raise ValueError(f"ASPFNet needs H and W divisible by 8, got {H}x{W}")
-        if fused.active(self.edb1.down[1]) and images.device.type == "cpu":
+        if self.wants_channels_last(images.device):
             # oneDNN's 2D convs are ~2x faster on channels-last maps here (the outputs stay
             # channels-last: same values, other strides)
             images = images.contiguous(memory_format=torch.channels_last)

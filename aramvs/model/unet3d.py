@@ -29,6 +29,7 @@ from torch import nn
 
 from aramvs.model import fused
 from aramvs.model.layers import ConvBNReLU3d, DeconvBNReLU3d, crop_like
+from aramvs.runtime import runtime
 
 
 class CostRegUNet3D(nn.Module):
@@ -60,7 +61,10 @@ class CostRegUNet3D(nn.Module):
 
     def wants_channels_last(self, device: torch.device) -> bool:
         """Whether :meth:`forward` would run channels-last on ``device`` now (the fused
-        inference path on the CPU), so a producer can write the volume that way."""
+        inference path on the CPU; on CUDA when the runtime setting ``cuda_channels_last``
+        asks for it), so a producer can write the volume that way."""
+        if device.type == "cuda":
+            return runtime().cuda_channels_last
         return device.type == "cpu" and fused.active(self.conv0[1])
 
     def forward(self, cost: torch.Tensor) -> torch.Tensor:

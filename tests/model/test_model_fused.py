@@ -6,7 +6,8 @@ import pytest
 import torch
 from torch import nn
 
-from aramvs.model import ARAIMVSNet, CostRegUNet3D, ModelConfig, fused
+from aramvs.model import ARAIMVSNet, ASPFNet, CostRegUNet3D, ModelConfig, fused
+from aramvs.runtime import override
 from aramvs.model.layers import ConvBNReLU2d, ConvBNReLU3d, DeconvBNReLU2d, DeconvBNReLU3d
 from _model_scenes import TINY, plane_scene
 
@@ -164,3 +165,18 @@ def test_network_fused_equals_plain():
             want = model(*args)
     for s_got, s_want in zip(got["stages"], want["stages"]):
         torch.testing.assert_close(s_got["depth"], s_want["depth"], rtol=1e-4, atol=0)
+
+
+@pytest.mark.parametrize("make", [lambda: CostRegUNet3D(4, 4, 2), lambda: ASPFNet(ModelConfig(**TINY))])
+def test_cuda_channels_last_follows_the_runtime_setting(make):
+    """On CUDA the memory format is the runtime's choice (an A/B of bench_pipeline), in
+    training and inference alike; on the CPU it stays with the fused inference path."""
+    net = make()
+    cuda = torch.device("cuda")
+    for mode in (net.train, net.eval):
+        mode()
+        assert not net.wants_channels_last(cuda)
+        with override(cuda_channels_last=True):
+            assert net.wants_channels_last(cuda)
+            with torch.no_grad():
+                assert net.wants_channels_last(torch.device("cpu")) == (not net.training)
