@@ -4,31 +4,39 @@
 # TF32 on (torch's default) and off, the agreement of each pair, then Warp bf16 at 1600 and
 # `aramvs fuse` of those depth maps on the GPU (section 3 of gpu_warp_bench.sh, which adds
 # Warp bf16 at 1280).   [CFGS="BACKEND AMP SIZE,..."] bash bench/gpu_e2e_retime.sh SCENE
+# AMP: off, bf16 or notf32 (float32 with TF32 off), each with an optional +cudnn (cuDNN
+# autotuning on, torch.backends.cudnn.benchmark), e.g. CFGS="warp bf16 1280,warp bf16+cudnn 1280".
 set -uo pipefail
 scene=$1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}; mkdir -p "$out"; log=$out/e2e_retime.log; sum=$out/e2e_retime_summary.txt; : > "$sum"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee -a "$sum"
-# python3 -m MODULE with TF32 off (an array, not a function: `timeout` runs programs only)
-notf32=(python3 -c "import runpy, sys, torch
-torch.backends.cudnn.allow_tf32 = False
-torch.backends.cuda.matmul.allow_tf32 = False
+# python3 -m MODULE with TF32 off (E2E_NOTF32=1) and/or cuDNN autotuning on (E2E_CUDNN=1); an
+# array, not a function: `timeout` runs programs only
+wrapped=(python3 -c "import os, runpy, sys, torch
+if os.environ.get('E2E_NOTF32') == '1':
+    torch.backends.cudnn.allow_tf32 = False
+    torch.backends.cuda.matmul.allow_tf32 = False
+if os.environ.get('E2E_CUDNN') == '1':
+    torch.backends.cudnn.benchmark = True
 mod = sys.argv[1]; sys.argv = sys.argv[1:]
 runpy.run_module(mod, run_name='__main__', alter_sys=True)")
 IFS=, read -ra cfgs <<< "${CFGS:-torch off 1280,warp off 1280,torch notf32 1280,warp notf32 1280,warp bf16 1600}"
 for cfg in "${cfgs[@]}"; do
   set -- $cfg
-  d=/tmp/e2e_$1_$2_$3; rm -rf "$d"; py=(python3 -m); amp=$2
-  [ "$2" = notf32 ] && py=("${notf32[@]}") && amp=off
+  # AMP token: off | bf16 | notf32 (float32, TF32 off), each optionally +cudnn (autotuning on)
+  d=/tmp/e2e_$1_${2/+/_}_$3; rm -rf "$d"; amp=${2%+cudnn}; notf32=0; cudnn=0
+  [ "$amp" = notf32 ] && notf32=1 && amp=off
+  [ "$2" != "${2%+cudnn}" ] && cudnn=1
   t0=$(date +%s%N)
-  timeout "${T_E2E:-150}" "${py[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
+  E2E_NOTF32=$notf32 E2E_CUDNN=$cudnn timeout "${T_E2E:-150}" "${wrapped[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
     --planes dtu_test --max-size "$3" --no-progress >> "$log" 2>&1
   echo "infer $cfg: exit $?, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
   grep -E 'end to end' "$log" | tail -1 >> "$sum"
   grep -E '^  of which' "$log" | tail -1 >> "$sum"
   python3 -m bench.infer_log_summary "$d/infer_log.jsonl" "$cfg" >> "$sum"
 done
-for pair in "torch_off_1280 warp_off_1280" "torch_off_1280 warp_bf16_1280" "torch_notf32_1280 warp_notf32_1280" \
+for pair in "torch_off_1280 warp_off_1280" "torch_off_1280 warp_bf16_1280" "warp_bf16_1280 warp_bf16_cudnn_1280" "torch_notf32_1280 warp_notf32_1280" \
             "torch_off_1280 torch_notf32_1280"; do
   set -- $pair
   [ -d /tmp/e2e_$1 ] && [ -d /tmp/e2e_$2 ] || continue
