@@ -6,6 +6,7 @@
 # Warp bf16 at 1280).   [CFGS="BACKEND AMP SIZE,..."] bash bench/gpu_e2e_retime.sh SCENE
 # AMP: off, bf16 or notf32 (float32 with TF32 off), each with an optional +cudnn (cuDNN
 # autotuning on, torch.backends.cudnn.benchmark), e.g. CFGS="warp bf16 1280,warp bf16+cudnn 1280".
+# E2E_ARGS: more `aramvs infer` options for every configuration (e.g. "--io-threads 8").
 set -uo pipefail
 scene=$1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -30,7 +31,7 @@ for cfg in "${cfgs[@]}"; do
   [ "$2" != "${2%+cudnn}" ] && cudnn=1
   t0=$(date +%s%N)
   E2E_NOTF32=$notf32 E2E_CUDNN=$cudnn timeout "${T_E2E:-150}" "${wrapped[@]}" aramvs.cli.main infer "$scene" --out "$d" --backend "$1" --amp "$amp" --num-src 6 \
-    --planes dtu_test --max-size "$3" --no-progress >> "$log" 2>&1
+    --planes dtu_test --max-size "$3" --no-progress ${E2E_ARGS:-} >> "$log" 2>&1
   echo "infer $cfg: exit $?, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
   grep -E 'end to end' "$log" | tail -1 >> "$sum"
   grep -E '^  of which' "$log" | tail -1 >> "$sum"
