@@ -45,6 +45,9 @@ def main(argv=None) -> int:
     meta = {"tag": "bundled", "summary": args.summary,
             "source": {"file": src.name, "sha256": digest, "step": ck.get("step"),
                        "train_config": ck.get("train_config"), "best": ck.get("best")}}
+    averaged = (ck.get("meta") or {}).get("averaged_from")
+    if averaged:  # a mean of kept checkpoints (training/average.py): name what it is the mean of
+        meta["source"]["averaged_from"] = averaged
     save_checkpoint(HERE / BUNDLED_NAME, {"model_config": ck["model_config"], "model": ck["model"], "meta": meta})
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "demo"
