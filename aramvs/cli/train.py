@@ -62,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="relative frequency of each --synth family in training, comma-separated in the same "
                         "order, e.g. 1,1,1,2 (default: equal; validation takes the families in turn)")
     g.add_argument("--synth-size", default="640x512", help="streamed image size WxH, multiples of 64 (default 640x512)")
+    g.add_argument("--synth-half-size", type=float, default=0.0,
+                   help="share of training batches seen at half --synth-size (2x2 block means, exact depth "
+                        "labels; --synth-size in multiples of 128), e.g. 0.3 (default 0; validation stays full size)")
     g.add_argument("--synth-views", type=int, default=12, help="views rendered per streamed scene (default 12)")
     g.add_argument("--synth-pool", type=int, default=32, help="streamed scenes held at once (default 32)")
     g.add_argument("--synth-uses", type=int, default=24, help="samples drawn per new streamed scene (default 24)")
@@ -183,7 +186,7 @@ def run(args) -> int:
             synth = tuple(WORLD_FAMILIES)
         cfg = TrainConfig(
             data=tuple(args.data), out_dir=args.out, synth=synth, synth_weights=parse_weights(args.synth_weights),
-            synth_size=parse_size(args.synth_size),
+            synth_size=parse_size(args.synth_size), synth_half_size=args.synth_half_size,
             synth_views=args.synth_views, synth_pool=args.synth_pool, synth_uses=args.synth_uses,
             synth_workers=args.synth_workers, samples_per_epoch=args.samples_per_epoch, val_every=args.val_every,
             val_scenes=args.val_scenes, val_refs=args.val_refs, rmsprop_alpha=args.rmsprop_alpha,

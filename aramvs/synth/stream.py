@@ -52,6 +52,11 @@ class StreamConfig:
         seed: seeds the scene sequence and the sampler.
         split: "train" (or "val": the validation scenes, for curves).
         workers: processes building scene geometry ahead (0: in this process).
+        half_size_prob: share of :meth:`SynthStream.batch` batches returned at half the size
+            (2x2 block means, exact depth labels; :mod:`aramvs.synth.downsample`), so a run
+            at one rendered size also sees the next smaller one. Needs even sizes.
+        half_max_spread: a half-size block is supervised only if its depths spread by at
+            most this share of their mean (edges are left out).
     """
 
     families: tuple[str, ...] = ("objects", "room", "outdoor", "weak")
@@ -72,6 +77,8 @@ class StreamConfig:
     seed: int = 0
     split: str = "train"
     workers: int = 0
+    half_size_prob: float = 0.0
+    half_max_spread: float = 0.02
 
     def __post_init__(self):
         if not self.families or any(f not in WORLD_FAMILIES for f in self.families):
@@ -93,6 +100,13 @@ class StreamConfig:
                               f"the sources are drawn from the best src_pool")
         if not 0 <= self.margin[0] <= self.margin[1] or not 0 <= self.wide_prob <= 1 or self.wide_margin < 0:
             raise ConfigError("stream margin must be (min, max) >= 0, wide_prob in [0, 1], wide_margin >= 0")
+        p = self.half_size_prob
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise ConfigError(f"stream half_size_prob must be a share in [0, 1], got {p!r}")
+        if p > 0 and (w % 2 or h % 2):
+            raise ConfigError(f"stream half_size_prob > 0 needs even image sizes, got {w}x{h}")
+        if not self.half_max_spread > 0:
+            raise ConfigError(f"stream half_max_spread must be > 0, got {self.half_max_spread!r}")
         if self.split not in ("train", "val"):
             raise ConfigError(f"stream split must be 'train' or 'val', got {self.split!r}")
 
@@ -302,9 +316,15 @@ class SynthStream:
                           "(raise the pool or lower min_valid)")
 
     def batch(self, size: int) -> dict:
-        """``size`` items stacked as a DataLoader would (tensors on the device)."""
+        """``size`` items stacked as a DataLoader would (tensors on the device); with
+        probability ``half_size_prob`` the whole batch at half size."""
         items = [self.sample() for _ in range(size)]
-        return {k: torch.stack([it[k] for it in items]) for k in items[0]}
+        out = {k: torch.stack([it[k] for it in items]) for k in items[0]}
+        if self.config.half_size_prob > 0 and self.rng.random() < self.config.half_size_prob:
+            from aramvs.synth.downsample import half_size_batch
+
+            out = half_size_batch(out, self.config.half_max_spread)
+        return out
 
     def fixed_items(self, refs_per_scene: int) -> list[dict]:
         """Deterministic items of the pool's scenes: evenly spaced references, their best

@@ -28,6 +28,10 @@ class TrainConfig:
             the families in turn whatever the weights, so runs with other mixes keep
             comparable curves.
         synth_size: (width, height) of the streamed images.
+        synth_half_size: share of training batches seen at half ``synth_size`` (2x2 block
+            means with exact depth labels, :mod:`aramvs.synth.downsample`); 0 = none. Needs
+            ``synth_size`` in multiples of 128 (the half size in multiples of 64). The
+            validation items stay at ``synth_size``.
         synth_views: views rendered per streamed scene.
         synth_pool: streamed scenes held at once.
         synth_uses: samples drawn per new streamed scene.
@@ -93,6 +97,7 @@ class TrainConfig:
     synth: tuple[str, ...] = ()
     synth_weights: tuple[float, ...] | None = None
     synth_size: tuple[int, int] = (640, 512)
+    synth_half_size: float = 0.0
     synth_views: int = 12
     synth_pool: int = 32
     synth_uses: int = 24
@@ -171,10 +176,18 @@ class TrainConfig:
             w, h = self.synth_size
             if w % 64 or h % 64 or w < 64 or h < 64:
                 raise ConfigError(f"train: --synth-size must be multiples of 64, got {w}x{h}")
+            if self.synth_half_size > 0 and (w % 128 or h % 128):
+                raise ConfigError(f"train: --synth-half-size needs --synth-size in multiples of 128 (its half "
+                                  f"in multiples of 64), got {w}x{h}")
             if self.num_src >= self.synth_views:
                 raise ConfigError(f"train: --num-src ({self.num_src}) must be below --synth-views "
                                   f"({self.synth_views}): a streamed scene needs a reference view and "
                                   f"num_src sources")
+        p = self.synth_half_size
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise ConfigError(f"train: --synth-half-size must be a share in [0, 1], got {p!r}")
+        if p > 0 and not self.synth:
+            raise ConfigError("train: --synth-half-size halves batches of the --synth stream and needs --synth")
         if self.synth_weights is not None and not self.synth:
             raise ConfigError("train: --synth-weights weights the --synth families and needs --synth")
         if self.val_every and not self.synth:

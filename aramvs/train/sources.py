@@ -81,8 +81,8 @@ def stream_config(cfg: TrainConfig, *, seed: int = 0):
     alike, so the two cannot drift apart.
 
     Args:
-        cfg: the run's settings (``synth``, ``synth_weights``, ``synth_size``, ``synth_views``, ``synth_pool``,
-            ``synth_uses``, ``num_src``, ``synth_workers``).
+        cfg: the run's settings (``synth``, ``synth_weights``, ``synth_size``, ``synth_half_size``,
+            ``synth_views``, ``synth_pool``, ``synth_uses``, ``num_src``, ``synth_workers``).
         seed: the stream's seed (the training stream: run seed and rank).
     """
     from aramvs.synth.stream import StreamConfig, default_src_pool
@@ -90,7 +90,8 @@ def stream_config(cfg: TrainConfig, *, seed: int = 0):
     weights = None if cfg.synth_weights is None else tuple(float(x) for x in cfg.synth_weights)
     return StreamConfig(families=tuple(cfg.synth), weights=weights, size=tuple(cfg.synth_size), views=cfg.synth_views,
                         pool=cfg.synth_pool, uses_per_scene=cfg.synth_uses, num_src=cfg.num_src,
-                        src_pool=default_src_pool(cfg.num_src), seed=seed, workers=cfg.synth_workers)
+                        src_pool=default_src_pool(cfg.num_src), seed=seed, workers=cfg.synth_workers,
+                        half_size_prob=float(cfg.synth_half_size))
 
 
 class StreamSource:

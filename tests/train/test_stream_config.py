@@ -145,3 +145,53 @@ class TestSynthWeights:
         with pytest.raises(ConfigError, match="--synth-weights"):
             parse_weights("1,x")
 
+
+
+class TestSynthHalfSize:
+    SIZED = {**SYNTH, "synth_size": (128, 128)}
+
+    def test_share_reaches_the_training_stream_not_the_validation(self):
+        cfg = TrainConfig(synth_half_size=0.3, **self.SIZED)
+        assert stream_config(cfg, seed=1).half_size_prob == 0.3
+        assert stream_config(TrainConfig(**self.SIZED)).half_size_prob == 0.0
+        items = Validator(TrainConfig(synth_half_size=1.0, **{**self.SIZED, "synth_views": 3}),
+                          torch.device("cpu"), amp=False).items
+        assert items and all(x["images"].shape[-2:] == (128, 128) for x in items)
+
+    @pytest.mark.parametrize("kw,match", [
+        (dict(synth_half_size=1.5), r"--synth-half-size must be a share"),
+        (dict(synth_half_size=-0.5), r"--synth-half-size must be a share"),
+        (dict(synth_half_size=0.5, synth_size=(192, 128)), r"multiples of 128.*192x128"),
+        (dict(synth_half_size=0.5, synth=(), data=("scenes:d",)), r"needs --synth"),
+    ])
+    def test_errors_name_the_flag(self, kw, match):
+        with pytest.raises(ConfigError, match=match):
+            TrainConfig(**{**self.SIZED, **kw})
+
+    def test_round_trip_and_old_runs(self):
+        cfg = TrainConfig(synth_half_size=0.25, **self.SIZED)
+        assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+        old = {k: v for k, v in TrainConfig(**self.SIZED).to_dict().items() if k != "synth_half_size"}
+        assert TrainConfig.from_dict(old).synth_half_size == 0.0  # runs from before resume unchanged
+
+    def test_training_run_on_half_size_batches(self, tmp_path, one_torch_thread):
+        """Two steps through the one loop on half-size batches (128x128 rendered, 64x64
+        trained); the share is stored with the run and comes back on resume."""
+        import json
+
+        from aramvs.checkpoint import load_checkpoint
+        from aramvs.cli.main import main as cli
+
+        run = tmp_path / "run"
+        args = ["train", "--out", str(run), "--synth", "objects", "--synth-size", "128x128", "--synth-half-size",
+                "1", "--synth-views", "4", "--synth-pool", "1", "--synth-uses", "4", "--num-src", "2",
+                "--planes", "16,8,4,4", "--batch-size", "1", "--no-progress", "--log-every", "1",
+                "--image-every", "1000", "--seed", "3", "--device", "cpu", "--max-steps", "2"]
+        assert cli(args) == 0
+        ck = load_checkpoint(run / "ckpt" / "last.pt")
+        assert ck["train_config"]["synth_half_size"] == 1.0 and ck["step"] == 2
+        losses = [json.loads(line)["loss"] for line in (run / "train_log.jsonl").read_text().splitlines()
+                  if "loss" in json.loads(line)]
+        assert len(losses) == 2 and all(math.isfinite(x) and x > 0 for x in losses)
+        assert cli(["train", "--out", str(run), "--resume", "--max-steps", "3", "--no-progress", "--device", "cpu"]) == 0
+        assert load_checkpoint(run / "ckpt" / "last.pt")["train_config"]["synth_half_size"] == 1.0
