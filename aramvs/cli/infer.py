@@ -108,7 +108,10 @@ def resolve_device(name: str):
 def timing_line(t: dict) -> str:
     """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings)."""
     other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
-    return (f"  of which: setup {t['setup']:.2f} s, waiting for reads {t['read_wait']:.2f} s, network "
+    split = ""
+    if "setup_scene" in t and "setup_model" in t:
+        split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
+    return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
             f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
             f"copies and checks {max(other, 0.0):.2f} s")
 

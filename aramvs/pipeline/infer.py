@@ -165,7 +165,9 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             inference settings it is recorded in ``OUT/infer_config.json``; resuming into a
             folder made with other settings is refused instead of mixing results.
         timings: if given, filled with where the wall time went, in seconds: ``setup``
-            (opening the scene, the output folder, moving the model), ``read_wait`` (the
+            (opening the scene, the output folder, moving the model; of it ``setup_scene``,
+            the scene and the folder, and ``setup_model``, the model moved to the device,
+            which on CUDA starts the device's context), ``read_wait`` (the
             loop waiting for the next item; the reading itself without I/O threads),
             ``network`` (the views' network times), ``write_wait`` (blocked on the writers'
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
@@ -186,7 +188,10 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     ds = _open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
     scene = ds.scenes[0]
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
-    model = model.to(device).eval()
+    t_model = time.perf_counter()
+    clock["setup_scene"] = t_model - t_start
+    model = model.to(device).eval()  # on CUDA the first use of the device: its context starts here
+    clock["setup_model"] = time.perf_counter() - t_model
     indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
     records: dict[int, dict] = {}
     todo = []

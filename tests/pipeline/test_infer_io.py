@@ -272,8 +272,10 @@ class TestInferIOThreads:
         t: dict = {}
         recs = infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=threads, previews=False),
                            progress=False, timings=t)
-        assert set(t) == {"setup", "read_wait", "network", "write_wait", "drain", "total"}
+        assert set(t) == {"setup", "setup_scene", "setup_model", "read_wait", "network", "write_wait", "drain",
+                          "total"}
         assert all(v >= 0 for v in t.values())
+        assert t["setup_scene"] + t["setup_model"] <= t["setup"] + 1e-9
         parts = t["setup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
         assert parts <= t["total"] + 1e-6
         assert t["network"] == pytest.approx(sum(r["seconds"] for r in recs))
@@ -283,7 +285,7 @@ class TestInferIOThreads:
         from aramvs.cli.infer import timing_line
 
         line = timing_line(t)
-        assert "network" in line and "last writes" in line
+        assert "network" in line and "last writes" in line and "model to the device" in line
 
     def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
                                                                        capsys):
