@@ -42,6 +42,11 @@ def weights_valid(weights, families) -> bool:
             and sum(weights) > 0)
 
 
+def share_valid(p) -> bool:
+    """Whether ``p`` is a share: a number in [0, 1] (no bools)."""
+    return isinstance(p, (int, float)) and not isinstance(p, bool) and 0.0 <= p <= 1.0
+
+
 @dataclass(frozen=True)
 class SynthConfig:
     """Everything that defines a synthetic scene; the same config and seed give identical files.

@@ -46,11 +46,8 @@ def half_depth(depth: torch.Tensor, mask: torch.Tensor, max_spread: float = 0.02
     B, H, W = depth.shape
     blocks = depth.reshape(B, H // 2, 2, W // 2, 2)
     ok = mask.reshape(B, H // 2, 2, W // 2, 2).all(dim=4).all(dim=2) & (blocks > 0).all(dim=4).all(dim=2)
-    safe = torch.where(blocks > 0, blocks, torch.ones_like(blocks))
-    inv = (1.0 / safe).mean(dim=(2, 4))
-    d = 1.0 / inv
-    spread = blocks.amax(dim=(2, 4)) - torch.where(blocks > 0, blocks, torch.full_like(blocks, float("inf"))).amin(dim=(2, 4))
-    ok &= spread <= max_spread * d
+    d = 1.0 / (1.0 / blocks).mean(dim=(2, 4))  # a block with a 0 gives 1 / inf = 0; it is not ok anyway
+    ok &= blocks.amax(dim=(2, 4)) - blocks.amin(dim=(2, 4)) <= max_spread * d
     return torch.where(ok, d, torch.zeros_like(d)), ok
 
 

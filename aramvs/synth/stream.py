@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError
-from aramvs.synth.config import WORLD_FAMILIES, SynthConfig, preset, weights_valid
+from aramvs.synth.config import WORLD_FAMILIES, SynthConfig, preset, share_valid, weights_valid
 from aramvs.synth.splits import SPLITS
 
 
@@ -101,7 +101,7 @@ class StreamConfig:
         if not 0 <= self.margin[0] <= self.margin[1] or not 0 <= self.wide_prob <= 1 or self.wide_margin < 0:
             raise ConfigError("stream margin must be (min, max) >= 0, wide_prob in [0, 1], wide_margin >= 0")
         p = self.half_size_prob
-        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+        if not share_valid(p):
             raise ConfigError(f"stream half_size_prob must be a share in [0, 1], got {p!r}")
         if p > 0 and (w % 2 or h % 2):
             raise ConfigError(f"stream half_size_prob > 0 needs even image sizes, got {w}x{h}")

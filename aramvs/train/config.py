@@ -163,6 +163,12 @@ class TrainConfig:
                               "--self-supervised (supervised runs train on the depth maps anyway)")
         if not self.log_name or "/" in self.log_name or "\\" in self.log_name or self.log_name.startswith("."):
             raise ConfigError(f"train: log_name must be a plain file name, got {self.log_name!r}")
+        from aramvs.synth.config import share_valid
+
+        if not share_valid(self.synth_half_size):
+            raise ConfigError(f"train: --synth-half-size must be a share in [0, 1], got {self.synth_half_size!r}")
+        if self.synth_half_size > 0 and not self.synth:
+            raise ConfigError("train: --synth-half-size halves batches of the --synth stream and needs --synth")
         if self.synth:
             from aramvs.synth.config import WORLD_FAMILIES, weights_valid
 
@@ -183,11 +189,6 @@ class TrainConfig:
                 raise ConfigError(f"train: --num-src ({self.num_src}) must be below --synth-views "
                                   f"({self.synth_views}): a streamed scene needs a reference view and "
                                   f"num_src sources")
-        p = self.synth_half_size
-        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
-            raise ConfigError(f"train: --synth-half-size must be a share in [0, 1], got {p!r}")
-        if p > 0 and not self.synth:
-            raise ConfigError("train: --synth-half-size halves batches of the --synth stream and needs --synth")
         if self.synth_weights is not None and not self.synth:
             raise ConfigError("train: --synth-weights weights the --synth families and needs --synth")
         if self.val_every and not self.synth:

@@ -161,6 +161,8 @@ class TestSynthHalfSize:
     @pytest.mark.parametrize("kw,match", [
         (dict(synth_half_size=1.5), r"--synth-half-size must be a share"),
         (dict(synth_half_size=-0.5), r"--synth-half-size must be a share"),
+        (dict(synth_half_size=float("nan")), r"--synth-half-size must be a share"),
+        (dict(synth_half_size="0.3"), r"--synth-half-size must be a share"),
         (dict(synth_half_size=0.5, synth_size=(192, 128)), r"multiples of 128.*192x128"),
         (dict(synth_half_size=0.5, synth=(), data=("scenes:d",)), r"needs --synth"),
     ])
