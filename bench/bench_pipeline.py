@@ -10,10 +10,11 @@ is 0.61 s and 5386 MB per view at 1280x960 with 7 views on an RTX 2080 Ti class 
   python -m bench.bench_pipeline --device cuda --amp bf16 --channels-last off,on --train ''
 
 Every (AMP, backend) pair runs in the same process, so the warp/torch ratios of the table
-compare like with like; ``--channels-last off,on`` adds the CUDA memory-format A/B (the
+compare like with like. ``--channels-last off,on`` adds the CUDA memory-format A/B (the
 runtime setting ``cuda_channels_last``, see aramvs.runtime) in the same process, with each
-"on" row's largest final-depth difference from its "off" twin; --json writes the bench/results/ record (card, driver, torch and
-warp versions, commit, rows of what / backend / amp / ms / peak_mib).
+"on" row's largest final-depth difference from its "off" twin (same seeded weights).
+--json writes the bench/results/ record (card, driver, torch and warp versions, commit,
+rows of what / backend / amp / channels_last / ms / peak_mib).
 """
 from __future__ import annotations
 
