@@ -22,11 +22,13 @@ if os.environ.get('E2E_CUDNN') == '1':
     torch.backends.cudnn.benchmark = True
 mod = sys.argv[1]; sys.argv = sys.argv[1:]
 runpy.run_module(mod, run_name='__main__', alter_sys=True)")
+# this call's outputs only: a folder per call, so no pair below compares a run of an earlier call
+root=$(mktemp -d /tmp/e2e.XXXXXX)
 IFS=, read -ra cfgs <<< "${CFGS:-torch off 1280,warp off 1280,torch notf32 1280,warp notf32 1280,warp bf16 1600}"
 for cfg in "${cfgs[@]}"; do
   set -- $cfg
   # AMP token: off | bf16 | notf32 (float32, TF32 off), each optionally +cudnn (autotuning on)
-  d=/tmp/e2e_$1_${2/+/_}_$3; rm -rf "$d"; amp=${2%+cudnn}; notf32=0; cudnn=0
+  d=$root/$1_${2/+/_}_$3; amp=${2%+cudnn}; notf32=0; cudnn=0
   [ "$amp" = notf32 ] && notf32=1 && amp=off
   [ "$2" != "${2%+cudnn}" ] && cudnn=1
   t0=$(date +%s%N)
@@ -40,11 +42,13 @@ done
 for pair in "torch_off_1280 warp_off_1280" "torch_off_1280 warp_bf16_1280" "warp_bf16_1280 warp_bf16_cudnn_1280" "torch_notf32_1280 warp_notf32_1280" \
             "torch_off_1280 torch_notf32_1280"; do
   set -- $pair
-  [ -d /tmp/e2e_$1 ] && [ -d /tmp/e2e_$2 ] || continue
-  python3 -m bench.compare_depths /tmp/e2e_$1 /tmp/e2e_$2 > /tmp/cmp.txt 2>&1
+  [ -d "$root/$1" ] && [ -d "$root/$2" ] || continue
+  python3 -m bench.compare_depths "$root/$1" "$root/$2" > /tmp/cmp.txt 2>&1
   cat /tmp/cmp.txt >> "$log"; echo "$2 vs $1: $(grep -E 'within 1 interval' /tmp/cmp.txt | tail -1)" >> "$sum"
 done
-[ -d /tmp/e2e_warp_bf16_1600 ] && python3 -m aramvs.cli.main fuse --depth /tmp/e2e_warp_bf16_1600 --out /tmp/e2e_fused.ply --backend warp \
-  --device cuda --no-progress --overwrite >> "$log" 2>&1
-tail -4 "$log" >> "$sum"
+if [ -d "$root/warp_bf16_1600" ]; then
+  python3 -m aramvs.cli.main fuse --depth "$root/warp_bf16_1600" --out "$root/fused.ply" --backend warp \
+    --device cuda --no-progress --overwrite >> "$log" 2>&1
+  tail -4 "$log" >> "$sum"
+fi
 cat "$sum"
