@@ -21,7 +21,10 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
   minutes. Default 120.
 * ``ARAMVS_CUDA_CHANNELS_LAST`` (``cuda_channels_last``): on CUDA, run the feature network's
   2D and the 3D U-Nets' convolutions on channels-last memory (``1``/``on``) or not
-  (``0``/``off``). Default off. On the CPU the fused inference path always does (oneDNN).
+  (``0``/``off``). Default on: measured on an H200 (bench/RESULTS.md, 2026-12-23) it takes
+  the Warp bf16 network at the DTU setting from 59.3 to 50.4 ms and a bf16 training step at
+  640x512, batch 4, from 342 to 127 ms (torch backend 369 to 156 ms). On the CPU the fused
+  inference path always does (oneDNN), whatever this says.
 
 This module is the bottom of the house: it imports nothing of aramvs but the error types, so
 every layer, the Warp kernels included, may ask it.
@@ -79,7 +82,7 @@ class RuntimeConfig:
     cv_chunk: int = 8
     cpu_threads: int | None = None
     dist_timeout_min: float = 120.0
-    cuda_channels_last: bool = False
+    cuda_channels_last: bool = True
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

@@ -106,8 +106,9 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", default="torch,warp")
     ap.add_argument("--reps", type=int, default=0)
     ap.add_argument("--amp", default="off", help="comma list of off,bf16 (bf16 autocast: CUDA only)")
-    ap.add_argument("--channels-last", default="off",
-                    help="comma list of off,on: CUDA convolutions on channels-last memory (A/B)")
+    ap.add_argument("--channels-last", default="on",
+                    help="comma list of off,on: CUDA convolutions on channels-last memory (A/B; "
+                         "on is the runtime default)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as a bench/results JSON")
     args = ap.parse_args(argv)
     amps = [a.strip() for a in args.amp.split(",") if a.strip()]

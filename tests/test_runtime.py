@@ -21,15 +21,15 @@ class TestFromEnv:
         assert RuntimeConfig.from_env({}) == RuntimeConfig()
         cfg = RuntimeConfig()
         assert (cfg.backend, cfg.cv_layout, cfg.cv_chunk, cfg.cpu_threads, cfg.dist_timeout_min,
-                cfg.cuda_channels_last) == ("auto", None, 8, None, 120.0, False)
+                cfg.cuda_channels_last) == ("auto", None, 8, None, 120.0, True)
 
     def test_every_variable(self):
         cfg = RuntimeConfig.from_env({"ARAMVS_BACKEND": "torch", "ARAMVS_CV_LAYOUT": "planar",
                                       "ARAMVS_CV_CHUNK": "16", "ARAMVS_CPU_THREADS": "3",
-                                      "ARAMVS_DIST_TIMEOUT_MIN": "7.5", "ARAMVS_CUDA_CHANNELS_LAST": "on",
+                                      "ARAMVS_DIST_TIMEOUT_MIN": "7.5", "ARAMVS_CUDA_CHANNELS_LAST": "off",
                                       "UNRELATED": "x"})
         assert cfg == RuntimeConfig(backend="torch", cv_layout="planar", cv_chunk=16, cpu_threads=3,
-                                    dist_timeout_min=7.5, cuda_channels_last=True)
+                                    dist_timeout_min=7.5, cuda_channels_last=False)
 
     @pytest.mark.parametrize("raw,value", [("1", True), ("On", True), ("true", True), ("0", False),
                                            ("off", False), ("NO", False)])

@@ -175,7 +175,9 @@ def test_cuda_channels_last_follows_the_runtime_setting(make):
     cuda = torch.device("cuda")
     for mode in (net.train, net.eval):
         mode()
-        assert not net.wants_channels_last(cuda)
+        assert net.wants_channels_last(cuda)  # the default
+        with override(cuda_channels_last=False):
+            assert not net.wants_channels_last(cuda)
         with override(cuda_channels_last=True):
             assert net.wants_channels_last(cuda)
             with torch.no_grad():
