@@ -182,3 +182,39 @@ def test_cuda_channels_last_follows_the_runtime_setting(make):
             assert net.wants_channels_last(cuda)
             with torch.no_grad():
                 assert net.wants_channels_last(torch.device("cpu")) == (not net.training)
+
+
+@pytest.mark.parametrize("backend", ["warp", "torch"])
+def test_training_on_channels_last_memory_equals_plain(backend, monkeypatch):
+    """What CUDA training runs by default (``cuda_channels_last``), forced here on the CPU:
+    the feature network and the U-Nets on channels-last memory in training mode give the
+    same depths and the same parameter gradients as contiguous memory, with either kernel
+    backend (the cost volume is then written channels-last). In float64: in float32 the two
+    memory formats' different summation orders move the gradients by ~3e-4 of their size."""
+    torch.manual_seed(7)
+    b = plane_scene(64, 64, 3)
+    model = _randomise_bn(ARAIMVSNet(ModelConfig(**TINY), backend=backend)).train().double()
+    args = tuple(b[k].double() for k in ("images", "intrinsics", "extrinsics", "depth_range"))
+    params = [p for p in model.parameters() if p.requires_grad]
+
+    def run():
+        state = {k: v.clone() for k, v in model.state_dict().items()}  # BN running stats move
+        out = model(*args)
+        loss = sum(s["depth"].mean() for s in out["stages"])
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        model.load_state_dict(state)
+        return [s["depth"].detach() for s in out["stages"]], grads
+
+    want_depths, want_grads = run()
+    seen = []
+    for cls in (ASPFNet, CostRegUNet3D):
+        monkeypatch.setattr(cls, "wants_channels_last", lambda self, device: seen.append(1) or True)
+    got_depths, got_grads = run()
+    assert seen, "the channels-last switch was never asked"
+    for g, w in zip(got_depths, want_depths):
+        torch.testing.assert_close(g, w, rtol=1e-10, atol=1e-10)
+    for g, w in zip(got_grads, want_grads):
+        if w is None:
+            assert g is None
+        else:
+            torch.testing.assert_close(g, w, rtol=1e-7, atol=1e-10)
