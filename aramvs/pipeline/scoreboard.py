@@ -151,39 +151,67 @@ def _finite(x) -> float:
     return float(x) if x is not None and math.isfinite(float(x)) else float("nan")
 
 
+class _PhaseClock:
+    """Wall seconds per phase of one job, synchronised with the device (CUDA work is async)."""
+
+    def __init__(self, device: torch.device):
+        import time
+
+        self._now, self._device = time.perf_counter, torch.device(device)
+        self.seconds: dict[str, float] = {}
+        self._t = self._now()
+
+    def lap(self, phase: str) -> None:
+        if self._device.type == "cuda":
+            torch.cuda.synchronize(self._device)
+        t = self._now()
+        self.seconds[phase] = round(self.seconds.get(phase, 0.0) + t - self._t, 3)
+        self._t = t
+
+
 def _synthetic_job(method: str, model, scene_dir: Path, run_dir: Path, config: ScoreboardConfig, *, device,
-                   backend: str, model_id: str | None) -> dict:
-    """Infer, fuse and measure one scene with one method (see the module docstring)."""
+                   backend: str, model_id: str | None, clock: _PhaseClock | None = None) -> dict:
+    """Infer, fuse and measure one scene with one method (see the module docstring).
+
+    Everything runs on ``device``, the cloud metrics included. ``clock`` (optional) gets a lap
+    per phase: infer, fuse, depth_eval, cloud_eval and (network) model_eval."""
     from aramvs.pipeline.evaluate import eval_cloud, eval_depth_folder, eval_model, scene_dtu_scale
     from aramvs.pipeline.fuse import fuse_folder
     from aramvs.pipeline.infer import InferConfig, infer_scene
 
+    lap = clock.lap if clock is not None else (lambda phase: None)
     infer_scene(scene_dir, model, run_dir / "depth", InferConfig(num_src=config.num_src, previews=False),
                 device=device, progress=False, model_id=model_id)
+    lap("infer")
     cloud = fuse_folder(run_dir / "depth", run_dir / "cloud.ply", config.fusion, scene_dir=scene_dir, device=device,
                         backend=backend, progress=False, overwrite=True)
+    lap("fuse")
     dm = eval_depth_folder(run_dir / "depth", scene_dir, interval="percentile")["mean"]
     m = {k: _finite(dm[k]) for k in DEPTH_KEYS}
     m["points"] = int(len(cloud.points))
+    lap("depth_eval")
     mm = scene_dtu_scale(scene_dir)
     if len(cloud.points):
-        cm = eval_cloud(run_dir / "cloud.ply", scene_dir, device=None, progress=False)
+        cm = eval_cloud(run_dir / "cloud.ply", scene_dir, device=device, progress=False)
         m.update({k: _finite(cm[k]) / mm for k in ("accuracy", "completeness", "overall")})
     else:
         m.update({k: float("nan") for k in ("accuracy", "completeness", "overall")})
+    lap("cloud_eval")
     if method == "network":
         em = eval_model(model, scene_dir, num_src=config.num_src, device=device, progress=False,
                         p_num_d_threshold=config.p_num_d_threshold)
         m["p_num_d"] = _finite(em["p_num_d"])
         rng = em.get("range", {})
         m["aog"], m["aos"] = _finite(rng.get("mean_aog")), _finite(rng.get("mean_aos"))
+        lap("model_eval")
     return m
 
 
 def dtu_mask_job(model, run_dir: Path, config: ScoreboardConfig, *, device="cpu", backend: str = "auto",
-                 model_id: str | None = None) -> dict:
+                 model_id: str | None = None, clock: _PhaseClock | None = None) -> dict:
     """Infer DTU scan 24 (``config.dtu_scene``) with ``model``, fuse with ``config.fusion`` and
-    score the cloud against the object masks (``config.dtu_masks``) into ``run_dir``."""
+    score the cloud against the object masks (``config.dtu_masks``) into ``run_dir``.
+    ``clock`` (optional) gets the laps infer, fuse and mask_eval."""
     from aramvs.pipeline.fuse import fuse_folder
     from aramvs.pipeline.infer import InferConfig, infer_scene
     from aramvs.pipeline.masks import DTU_640x512, score_mask_folder
@@ -191,16 +219,30 @@ def dtu_mask_job(model, run_dir: Path, config: ScoreboardConfig, *, device="cpu"
     infer_scene(config.dtu_scene, model, run_dir / "depth",
                 InferConfig(num_src=config.num_src, previews=False, views=config.dtu_views),
                 device=device, progress=False, model_id=model_id)
+    lap = clock.lap if clock is not None else (lambda phase: None)
+    lap("infer")
     fuse_folder(run_dir / "depth", run_dir / "cloud.ply", config.fusion, scene_dir=config.dtu_scene, device=device,
                 backend=backend, progress=False, overwrite=True)
+    lap("fuse")
     s = score_mask_folder(run_dir / "cloud.ply", config.dtu_scene, config.dtu_masks, config=DTU_640x512)
+    lap("mask_eval")
     return {k: s[k] for k in ("coverage", "precision", "hull_share", "views", "points", "determined")}
 
 
-def _write_result(path: Path, fingerprint: dict, metrics: dict) -> None:
+def _write_result(path: Path, fingerprint: dict, metrics: dict, seconds: dict | None = None) -> None:
     from aramvs.fsutil import write_text_atomic
 
-    write_text_atomic(path, json.dumps({"fingerprint": fingerprint, "metrics": metrics}, indent=1, default=float))
+    doc = {"fingerprint": fingerprint, "metrics": metrics}
+    if seconds is not None:
+        doc["seconds"] = seconds
+    write_text_atomic(path, json.dumps(doc, indent=1, default=float))
+
+
+def _load_seconds(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("seconds")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardConfig(), *, model=None,
@@ -244,6 +286,7 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
     methods = {"network": model, "planesweep": PlaneSweepMVS(config.plane_sweep)}
     results: dict = {m: {} for m in config.methods}
     dtu: dict = {}
+    seconds: dict = {}  # method -> scene -> phase -> wall seconds (None: a result written before timings)
     common = {"num_src": config.num_src, "fusion": asdict(config.fusion)}
     try:
         for method, fam, sc in jobs:
@@ -258,13 +301,17 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
                 fp.update(scene=asdict(sc), synth_version=SYNTH_VERSION, p_num_d_threshold=config.p_num_d_threshold)
             metrics = _load_done(run_dir / "result.json", fp)
             if metrics is None:
-                kw = dict(device=device, backend=backend, model_id=model_id if method == "network" else method)
+                clock = _PhaseClock(device)
+                kw = dict(device=device, backend=backend, model_id=model_id if method == "network" else method,
+                          clock=clock)
                 if sc is None:
                     metrics = dtu_mask_job(methods[method], run_dir, config, **kw)
                 else:
                     scene_dir = cached_scene(sc, cache, synth_device)
+                    clock.lap("render")
                     metrics = _synthetic_job(method, methods[method], scene_dir, run_dir, config, **kw)
-                _write_result(run_dir / "result.json", fp, metrics)
+                _write_result(run_dir / "result.json", fp, metrics, clock.seconds)
+            seconds.setdefault(method, {})[name] = _load_seconds(run_dir / "result.json")
             if sc is None:
                 dtu[method] = metrics
             else:
@@ -279,7 +326,7 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
         "device": str(device), "backend": backend, "model_id": model_id,
         "config": json.loads(json.dumps(asdict(config), default=list)),
         "test_seeds": {fam: [sc.seed for f, sc in scenes if f == fam] for fam in config.families},
-        "rows": summary_rows(results, config.families), "scenes": results, "dtu": dtu,
+        "rows": summary_rows(results, config.families), "scenes": results, "dtu": dtu, "seconds": seconds,
     }
     write_json(out / "scoreboard.json", doc)
     write_text_atomic(out / "scoreboard.md", markdown_table(doc))

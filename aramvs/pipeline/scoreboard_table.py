@@ -43,6 +43,32 @@ def summary_rows(results: dict, families) -> list[dict]:
     return rows
 
 
+#: Phases of a job in the order they run (:func:`aramvs.pipeline.scoreboard._synthetic_job`, ``dtu_mask_job``).
+PHASES = ("render", "infer", "fuse", "depth_eval", "cloud_eval", "model_eval", "mask_eval")
+
+
+def timing_rows(seconds: dict) -> list[dict]:
+    """Mean wall seconds per phase of the synthetic jobs (per method) and of the DTU job.
+
+    Args:
+        seconds: method -> scene -> phase -> seconds (a scene's value None when its result
+            was written without timings; it is left out).
+    """
+    rows = []
+    for method, scenes in seconds.items():
+        for split in ("synthetic", "dtu"):
+            sel = [v for name, v in scenes.items() if v and ((name == "dtu_scan24") == (split == "dtu"))]
+            if not sel:
+                continue
+            row = {"method": method, "split": split, "jobs": len(sel)}
+            for ph in PHASES:
+                if any(ph in v for v in sel):
+                    row[ph] = nanmean(v.get(ph) for v in sel)
+            row["total"] = nanmean(sum(v.values()) for v in sel)
+            rows.append(row)
+    return rows
+
+
 def _fmt(v, factor: float = 1.0, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
@@ -82,6 +108,15 @@ def markdown_table(doc: dict) -> str:
                          f"{_fmt(s['precision'], 100, 1)} | {_fmt(s['hull_share'], 100, 1)} |")
     else:
         lines.append("Not measured (no DTU scene / masks folder given).")
+    trows = timing_rows(doc.get("seconds") or {})
+    if trows:
+        lines += ["", "## Time per job (wall seconds, mean)", "",
+                  f"Device {doc['device']}. render: the scene (0 when cached); *_eval: the metrics of each kind.", "",
+                  "| method | split | jobs | " + " | ".join(PHASES) + " | total |",
+                  "|---|---|---|" + "---|" * (len(PHASES) + 1)]
+        for r in trows:
+            lines.append(f"| {r['method']} | {r['split']} | {r['jobs']} | "
+                         + " | ".join(_fmt(r.get(ph), 1, 1) for ph in PHASES) + f" | {_fmt(r['total'], 1, 1)} |")
     p = PAPER_DTU
     lines += ["", "## The paper's numbers (real DTU, for reference; not comparable one to one)", "",
               f"{p['setting']}: not the synthetic split above, and not the mask scores.", "",

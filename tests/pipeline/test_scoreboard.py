@@ -102,9 +102,18 @@ def test_scoreboard_runs_both_methods_and_resumes(tmp_path, capsys):
     md = (out / "scoreboard.md").read_text()
     assert "| network | objects | 1 |" in md and "| planesweep | all | 3 |" in md
     assert "0.292 | 0.334 | 0.313" in md and "not comparable one to one" in md
-    # a rerun skips every finished job: the results stay untouched
+    # every job records where its time went, phase by phase, and the page tabulates it
     res = sorted((out / "runs").rglob("result.json"))
     assert len(res) == 6
+    for p in res:
+        sec = json.loads(p.read_text())["seconds"]
+        phases = {"render", "infer", "fuse", "depth_eval", "cloud_eval"} | (
+            {"model_eval"} if p.parent.parent.name == "network" else set())
+        assert set(sec) == phases and all(v >= 0 for v in sec.values()), (p, sec)
+        assert sec["infer"] > 0
+    assert doc["seconds"]["planesweep"]["objects_s1000"]["fuse"] >= 0
+    assert "## Time per job" in md and "| network | synthetic | 3 |" in md
+    # a rerun skips every finished job: the results stay untouched
     stamps = [p.stat().st_mtime_ns for p in res]
     capsys.readouterr()
     assert cli(args) == 0
@@ -140,6 +149,21 @@ def test_summary_rows_average_scenes_per_family():
     assert "p_num_d" not in rows["room"]
 
 
+def test_timing_rows_average_phases_and_leave_untimed_jobs_out():
+    from aramvs.pipeline.scoreboard_table import timing_rows
+
+    sec = {"network": {"a": {"render": 2.0, "infer": 1.0, "fuse": 0.5},
+                       "b": {"render": 0.0, "infer": 3.0, "fuse": 1.5},
+                       "c": None,
+                       "dtu_scan24": {"infer": 10.0, "fuse": 2.0, "mask_eval": 1.0}}}
+    rows = {r["split"]: r for r in timing_rows(sec)}
+    syn, dtu = rows["synthetic"], rows["dtu"]
+    assert syn["jobs"] == 2 and syn["infer"] == pytest.approx(2.0) and syn["render"] == pytest.approx(1.0)
+    assert syn["total"] == pytest.approx(4.0) and "mask_eval" not in syn
+    assert dtu["jobs"] == 1 and dtu["total"] == pytest.approx(13.0) and "render" not in dtu
+    assert timing_rows({"planesweep": {"a": None}}) == []
+
+
 @pytest.mark.slow
 @pytest.mark.realdata
 def test_dtu_mask_job_on_real_scan24(shared_data, tmp_path):
@@ -147,7 +171,7 @@ def test_dtu_mask_job_on_real_scan24(shared_data, tmp_path):
     sources, default fusion thresholds but one consistent view, the masks' three scores."""
     from aramvs.eval.baselines import PlaneSweepConfig, PlaneSweepMVS
     from aramvs.ops.fusion import FusionConfig
-    from aramvs.pipeline.scoreboard import ScoreboardConfig, dtu_mask_job
+    from aramvs.pipeline.scoreboard import ScoreboardConfig, _PhaseClock, dtu_mask_job
 
     scene, masks = shared_data / "dtu_scan24_640x512", shared_data / "dtu_scan24" / "masks"
     if not scene.is_dir() or not masks.is_dir():
@@ -155,8 +179,10 @@ def test_dtu_mask_job_on_real_scan24(shared_data, tmp_path):
     ps = PlaneSweepConfig(planes=12)
     cfg = ScoreboardConfig(methods=("planesweep",), plane_sweep=ps, fusion=FusionConfig(min_views=1),
                            dtu_scene=str(scene), dtu_masks=str(masks), dtu_views=(0, 1, 10))
-    s = dtu_mask_job(PlaneSweepMVS(ps), tmp_path / "dtu", cfg, model_id="planesweep")
+    clock = _PhaseClock("cpu")
+    s = dtu_mask_job(PlaneSweepMVS(ps), tmp_path / "dtu", cfg, model_id="planesweep", clock=clock)
     assert s["views"] == 3 and s["points"] > 1000
+    assert set(clock.seconds) == {"infer", "fuse", "mask_eval"} and clock.seconds["infer"] > 0
     for k in ("coverage", "precision", "hull_share"):
         assert 0.0 < s[k] <= 1.0, (k, s)
     assert s["determined"] > 0.5 * s["points"]
