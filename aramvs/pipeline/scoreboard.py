@@ -134,7 +134,9 @@ def _method_settings(method: str, config: ScoreboardConfig, model_id: str | None
     return config.plane_sweep.to_dict()
 
 
-def _load_done(path: Path, fingerprint: dict) -> dict | None:
+def _load_done(path: Path, fingerprint: dict) -> tuple[dict, dict | None] | None:
+    """(metrics, seconds per phase) of a finished job (seconds None in a result written before
+    timings were recorded); None when the job is still to do."""
     if not path.is_file():
         return None
     try:
@@ -144,7 +146,7 @@ def _load_done(path: Path, fingerprint: dict) -> dict | None:
     if doc.get("fingerprint") != json.loads(json.dumps(fingerprint)):
         raise ConfigError(f"{path} holds a result made with other settings; choose a new output folder "
                           f"or delete {path.parent}")
-    return doc["metrics"]
+    return doc["metrics"], doc.get("seconds")
 
 
 def _finite(x) -> float:
@@ -179,7 +181,7 @@ def _synthetic_job(method: str, model, scene_dir: Path, run_dir: Path, config: S
     from aramvs.pipeline.fuse import fuse_folder
     from aramvs.pipeline.infer import InferConfig, infer_scene
 
-    lap = clock.lap if clock is not None else (lambda phase: None)
+    lap = (clock or _PhaseClock(device)).lap
     infer_scene(scene_dir, model, run_dir / "depth", InferConfig(num_src=config.num_src, previews=False),
                 device=device, progress=False, model_id=model_id)
     lap("infer")
@@ -219,7 +221,7 @@ def dtu_mask_job(model, run_dir: Path, config: ScoreboardConfig, *, device="cpu"
     infer_scene(config.dtu_scene, model, run_dir / "depth",
                 InferConfig(num_src=config.num_src, previews=False, views=config.dtu_views),
                 device=device, progress=False, model_id=model_id)
-    lap = clock.lap if clock is not None else (lambda phase: None)
+    lap = (clock or _PhaseClock(device)).lap
     lap("infer")
     fuse_folder(run_dir / "depth", run_dir / "cloud.ply", config.fusion, scene_dir=config.dtu_scene, device=device,
                 backend=backend, progress=False, overwrite=True)
@@ -237,12 +239,6 @@ def _write_result(path: Path, fingerprint: dict, metrics: dict, seconds: dict | 
         doc["seconds"] = seconds
     write_text_atomic(path, json.dumps(doc, indent=1, default=float))
 
-
-def _load_seconds(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text(encoding="utf-8")).get("seconds")
-    except (OSError, ValueError, AttributeError):
-        return None
 
 
 def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardConfig(), *, model=None,
@@ -299,8 +295,10 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
                 fp.update(scene=str(Path(config.dtu_scene).resolve()), views=config.dtu_views)
             else:
                 fp.update(scene=asdict(sc), synth_version=SYNTH_VERSION, p_num_d_threshold=config.p_num_d_threshold)
-            metrics = _load_done(run_dir / "result.json", fp)
-            if metrics is None:
+            done = _load_done(run_dir / "result.json", fp)
+            if done is not None:
+                metrics, job_seconds = done
+            else:
                 clock = _PhaseClock(device)
                 kw = dict(device=device, backend=backend, model_id=model_id if method == "network" else method,
                           clock=clock)
@@ -310,8 +308,9 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
                     scene_dir = cached_scene(sc, cache, synth_device)
                     clock.lap("render")
                     metrics = _synthetic_job(method, methods[method], scene_dir, run_dir, config, **kw)
-                _write_result(run_dir / "result.json", fp, metrics, clock.seconds)
-            seconds.setdefault(method, {})[name] = _load_seconds(run_dir / "result.json")
+                job_seconds = clock.seconds
+                _write_result(run_dir / "result.json", fp, metrics, job_seconds)
+            seconds.setdefault(method, {})[name] = job_seconds
             if sc is None:
                 dtu[method] = metrics
             else:
