@@ -28,7 +28,9 @@ Layout of ``OUT``::
     OUT/scoreboard.json, OUT/scoreboard.md            (:mod:`aramvs.pipeline.scoreboard_table`)
 
 Every ``result.json`` holds its settings' fingerprint; a rerun skips finished scene x method
-jobs and refuses a folder made with other settings.
+jobs and refuses a folder made with other settings. Jobs run one scene of each family in turn
+(:func:`job_order`), and the table is rewritten after every job ("jobs": done / total), so a
+run cut short leaves the table of what it finished.
 """
 from __future__ import annotations
 
@@ -106,6 +108,18 @@ def scene_configs(config: ScoreboardConfig) -> list[tuple[str, object]]:
     return [(fam, c) for fam in config.families
             for c in split_configs("test", FAMILY_KINDS[fam], config.scenes, size=tuple(config.size),
                                    num_views=config.num_views)]
+
+
+def job_order(scenes: list[tuple[str, object]]) -> list[tuple[str, object]]:
+    """The scenes of :func:`scene_configs` taken one per family in turn (objects 0, room 0,
+    weak 0, objects 1, ...), so a run cut short has measured every family about equally."""
+    by_fam: dict[str, list] = {}
+    for fam, sc in scenes:
+        by_fam.setdefault(fam, []).append((fam, sc))
+    order = []
+    for i in range(max((len(v) for v in by_fam.values()), default=0)):
+        order += [v[i] for v in by_fam.values() if i < len(v)]
+    return order
 
 
 def cached_scene(synth_cfg, cache_dir: Path, device: str) -> Path:
@@ -271,7 +285,7 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(device)
     scenes = scene_configs(config)
-    jobs = [(m, fam, sc) for fam, sc in scenes for m in config.methods]
+    jobs = [(m, fam, sc) for fam, sc in job_order(scenes) for m in config.methods]
     if config.dtu_scene is not None:
         jobs += [(m, "dtu", None) for m in config.methods]
     bar = None
@@ -284,6 +298,22 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
     dtu: dict = {}
     seconds: dict = {}  # method -> scene -> phase -> wall seconds (None: a result written before timings)
     common = {"num_src": config.num_src, "fusion": asdict(config.fusion)}
+
+    def write_table(done_jobs: int) -> dict:
+        # rewritten after every job, so a run cut short leaves the table of what it finished
+        doc = {
+            "created": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "device": str(device), "backend": backend, "model_id": model_id,
+            "config": json.loads(json.dumps(asdict(config), default=list)),
+            "test_seeds": {fam: [sc.seed for f, sc in scenes if f == fam] for fam in config.families},
+            "jobs": {"done": done_jobs, "total": len(jobs)},
+            "rows": summary_rows(results, config.families), "scenes": results, "dtu": dtu, "seconds": seconds,
+        }
+        write_json(out / "scoreboard.json", doc)
+        write_text_atomic(out / "scoreboard.md", markdown_table(doc))
+        return doc
+
+    n_done = 0
     try:
         for method, fam, sc in jobs:
             name = "dtu_scan24" if sc is None else scene_name(sc)
@@ -315,19 +345,13 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
                 dtu[method] = metrics
             else:
                 results[method][name] = {"family": fam, **metrics}
+            if done is None:
+                write_table(n_done + 1)
+            n_done += 1
             if bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
-    doc = {
-        "created": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "device": str(device), "backend": backend, "model_id": model_id,
-        "config": json.loads(json.dumps(asdict(config), default=list)),
-        "test_seeds": {fam: [sc.seed for f, sc in scenes if f == fam] for fam in config.families},
-        "rows": summary_rows(results, config.families), "scenes": results, "dtu": dtu, "seconds": seconds,
-    }
-    write_json(out / "scoreboard.json", doc)
-    write_text_atomic(out / "scoreboard.md", markdown_table(doc))
-    return doc
+    return write_table(n_done)
 

@@ -92,6 +92,10 @@ def markdown_table(doc: dict) -> str:
         "| method | split | scenes | " + " | ".join(c[1] for c in COLUMNS) + " |",
         "|---|---|---|" + "---|" * len(COLUMNS),
     ]
+    jobs = doc.get("jobs")
+    if jobs and jobs["done"] < jobs["total"]:
+        lines[-2:-2] = [f"**Partial: {jobs['done']} of {jobs['total']} scene x method jobs done** "
+                        "(a rerun with the same --out resumes).", ""]
     for r in doc["rows"]:
         cells = [_fmt(r.get(k), f, d) for k, _, f, d in COLUMNS]
         lines.append(f"| {r['method']} | {r['split']} | {r['scenes']} | " + " | ".join(cells) + " |")

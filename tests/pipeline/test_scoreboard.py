@@ -123,6 +123,48 @@ def test_scoreboard_runs_both_methods_and_resumes(tmp_path, capsys):
     assert "result.json" in capsys.readouterr().err
 
 
+def test_job_order_takes_one_scene_of_each_family_in_turn():
+    from aramvs.pipeline.scoreboard import job_order
+
+    scenes = [("objects", 0), ("objects", 1), ("objects", 2), ("room", 0), ("weak", 0), ("weak", 1)]
+    assert job_order(scenes) == [("objects", 0), ("room", 0), ("weak", 0), ("objects", 1), ("weak", 1),
+                                 ("objects", 2)]
+    assert job_order([]) == []
+
+
+def test_a_run_cut_short_leaves_the_table_of_the_jobs_it_finished(tmp_path, monkeypatch):
+    import aramvs.pipeline.scoreboard as sb
+
+    calls = []
+
+    def fake_job(method, model, scene_dir, run_dir, config, *, clock=None, **kw):
+        calls.append(run_dir.name)
+        if len(calls) == 3:
+            raise RuntimeError("machine taken back")
+        clock.lap("infer")
+        return {"e1": 0.1 * len(calls), "epe": 1.0, "e3": 0.05, "abs_rel": 0.01, "delta_1": 0.99}
+
+    monkeypatch.setattr(sb, "_synthetic_job", fake_job)
+    monkeypatch.setattr(sb, "cached_scene", lambda sc, cache, device: tmp_path / "scene")
+    cfg = sb.ScoreboardConfig(scenes=2, size=(64, 64), num_views=3, num_src=2, methods=("planesweep",))
+    out = tmp_path / "table"
+    with pytest.raises(RuntimeError, match="taken back"):
+        sb.run_scoreboard(out, cfg, progress=False)
+    # the first family's first scene, then the second family's: not two object scenes
+    assert calls == ["objects_s1000", "room_s1300", "weak_s1600"]
+    doc = json.loads((out / "scoreboard.json").read_text())
+    assert doc["jobs"] == {"done": 2, "total": 6}
+    rows = {r["split"]: r for r in doc["rows"]}
+    assert set(rows) == {"objects", "room", "all"} and rows["room"]["e1"] == pytest.approx(0.2)
+    assert "Partial: 2 of 6" in (out / "scoreboard.md").read_text()
+    # the rerun does the rest and says nothing of a partial table
+    monkeypatch.setattr(sb, "_synthetic_job", lambda *a, clock=None, **k: (clock.lap("infer"), {
+        "e1": 0.5, "epe": 1.0, "e3": 0.05, "abs_rel": 0.01, "delta_1": 0.99})[1])
+    doc = sb.run_scoreboard(out, cfg, progress=False)
+    assert doc["jobs"] == {"done": 6, "total": 6} and len(doc["scenes"]["planesweep"]) == 6
+    assert "Partial" not in (out / "scoreboard.md").read_text()
+
+
 def test_scoreboard_settings_are_checked():
     from aramvs.errors import ConfigError
     from aramvs.pipeline.scoreboard import ScoreboardConfig
