@@ -1,37 +1,72 @@
 #!/usr/bin/env bash
-# The paper's ablations with one short budget, trained side by side on the GPU machine:
+# The paper's ablations from scratch with one short budget, on the GPU machine with Warp there
+# (../shared/gpu: the last part's install-on-device.sh), the synthetic world streamed and
+# rendered on the GPU inside each trainer (--synth):
+#
 #   bash training/gpu_ablate.sh STEPS SECONDS
-# Four runs with the same seeds, data stream and step budget, differing only in the model
-# flag under test: full (ADIA z-score + ADRP), ADIA linear, ADIA off, ADRP off. Each stops
-# at STEPS optimizer steps (or SECONDS of wall time, whichever comes first; the step reached
-# is in its log). Leaves in $OUT: ablate_<name>.pt (final weights, weights only) per run and
-# ablate_logs.tar (the four train_log.jsonl).
+#
+# Four runs side by side on one GPU, with the same seed, data stream, optimizer and step
+# budget, differing only in the model flag under test: full (ADIA z-score + ADRP), ADIA
+# linear, ADIA off, ADRP off. Each stops at STEPS optimizer steps or after SECONDS (SIGTERM:
+# it finishes its step and writes its checkpoint), whichever comes first. A later call on the
+# warm machine resumes all four from /tmp/ablate_<name> (the step each reached is in its log
+# and in the summary printed at the end). Leaves in $OUT: ablate_<name>.pt (last weights,
+# weights only, ~10 MiB each) and ablate_logs.tgz (the four train_log.jsonl and stdout logs).
+# Score them here: python training/validate.py ablate_*.pt
+#
+# LR (default 3e-4), SIZE (default 320x256), NUM_SRC (default 2: the paper's 3 training
+# views), BACKEND, AMP (default warp, bf16; AMP=off for a CPU plumbing check: SIZE=64x64
+# AMP=off bash training/gpu_ablate.sh 3 300) and SYNTH_WORKERS (per run, default 3) set the
+# shared recipe of a new start.
 set -uo pipefail
 steps=$1; budget=$2
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-common=(--synth objects,room,outdoor,weak --synth-size 320x256 --synth-views 10 --synth-pool 24 --synth-uses 12
-        --synth-workers "${SYNTH_WORKERS:-3}" --batch-size 4 --num-src 2 --loss-unit interval --max-steps "$steps"
-        --epochs 1000 --samples-per-epoch 8000 --val-every 250 --val-scenes 8 --val-refs 3 --ckpt-every 250
-        --seed 0 --no-progress --image-every 1000000)
+out=${OUT:-/tmp/out}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null || echo "no GPU"
+common=(--synth objects,room,outdoor,weak --synth-size "${SIZE:-320x256}" --synth-views 10 --synth-pool 24
+        --synth-uses 12 --backend "${BACKEND:-warp}" --amp "${AMP:-bf16}" --batch-size 4 --num-src "${NUM_SRC:-2}" --loss-unit interval
+        --lr "${LR:-0.0003}" --epochs 100000 --samples-per-epoch 8000 --val-every 500 --val-scenes 8 --val-refs 2
+        --ckpt-every 100 --log-every 10 --image-every 100000000 --seed 0)
 declare -A flags=([full]="" [adia_linear]="--adia linear" [adia_off]="--adia off" [adrp_off]="--no-adrp")
-for name in full adia_linear adia_off adrp_off; do
-  # shellcheck disable=SC2086
-  timeout -s TERM -k 60 "$budget" python3 -m aramvs.cli.main train --out "runs/ablate_$name" "${common[@]}" ${flags[$name]} \
-    > "runs/ablate_$name.out" 2>&1 &
+names=(full adia_linear adia_off adrp_off)
+pids=()
+for name in "${names[@]}"; do
+  run=/tmp/ablate_$name
+  if [ -f "$run/ckpt/last.pt" ]; then
+    args=(--resume)
+  else
+    rm -rf "$run"
+    # shellcheck disable=SC2206
+    args=("${common[@]}" ${flags[$name]})
+  fi
+  python3 -m aramvs.cli.main train --out "$run" "${args[@]}" --max-steps "$steps" --no-progress \
+    --synth-workers "${SYNTH_WORKERS:-3}" >> "$run.out" 2>&1 &
+  pids+=($!)
 done
-wait
-mkdir -p "${OUT:-/tmp/out}"
-for name in full adia_linear adia_off adrp_off; do
-  tail -n 3 "runs/ablate_$name.out"
-  python3 - "runs/ablate_$name" "${OUT:-/tmp/out}/ablate_$name.pt" <<'PY'
-import sys, json
+# SIGTERM after SECONDS: each trainer finishes its step and writes its checkpoint
+( sleep "$budget"; kill -TERM "${pids[@]}" 2>/dev/null; sleep 50; kill -KILL "${pids[@]}" 2>/dev/null ) >/dev/null 2>&1 &
+watch=$!
+wait "${pids[@]}"
+pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
+for name in "${names[@]}"; do
+  grep -v 'libpng warning' "/tmp/ablate_$name.out" | tail -n 2
+  python3 - "/tmp/ablate_$name" "$out/ablate_$name.pt" "$name" <<'PY'
+import json, statistics as st, sys
 from aramvs.checkpoint import load_checkpoint, save_checkpoint
-ck = load_checkpoint(sys.argv[1] + "/ckpt/last.pt")
-save_checkpoint(sys.argv[2], dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
-                                  train_config=ck["train_config"], meta={"tag": "ablation-final", "summary": f"ablation {sys.argv[1]} step {ck['step']}"}))
-recs = [json.loads(l) for l in open(sys.argv[1] + "/train_log.jsonl")]
+run, dest, name = sys.argv[1:]
+ck = load_checkpoint(run + "/ckpt/last.pt")
+save_checkpoint(dest, dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
+                           train_config=ck["train_config"],
+                           meta={"tag": "ablation-final", "summary": f"ablation {name}: step {ck['step']} from scratch"}))
+recs = list(map(json.loads, open(run + "/train_log.jsonl")))
+tr = [r for r in recs if "loss" in r]
 val = [r for r in recs if "val" in r]
-print(sys.argv[1], "step", ck["step"], "last val e1", val[-1]["val"]["all"]["e1"] if val else None)
+print(f"{name}: step {ck['step']}  last-20 loss {st.median(r['loss'] for r in tr[-20:]):.3f}  "
+      f"sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}  "
+      f"last val e1 {val[-1]['val']['all']['e1'] if val else None}")
 PY
 done
-tar -cf "${OUT:-/tmp/out}/ablate_logs.tar" runs/ablate_*/train_log.jsonl runs/ablate_*.out
+tar czf "$out/ablate_logs.tgz" -C /tmp ablate_full/train_log.jsonl ablate_adia_linear/train_log.jsonl \
+  ablate_adia_off/train_log.jsonl ablate_adrp_off/train_log.jsonl \
+  ablate_full.out ablate_adia_linear.out ablate_adia_off.out ablate_adrp_off.out
