@@ -104,14 +104,13 @@ def eval_model(model, scene_dir: str | Path, *, num_src: int = 4, device="cpu", 
     """Per-stage metrics, AOG/AOS of the stage-2 range and P_numD of a model on a GT scene."""
     from aramvs.data.datasets import SceneDataset
     from aramvs.eval.depth import DepthMetricAccumulator
-    from aramvs.eval.ranges import gt_depth_range, p_num_d, range_overlap
 
     ds = SceneDataset(scene_dir, num_src=num_src, allow_fewer=True, load_gt=True)
     if not ds.scenes[0].has_depth:
         raise SceneFormatError(Path(scene_dir) / "depths", "scene has no ground-truth depth maps")
     model = model.to(device).eval()
     acc = DepthMetricAccumulator(config) if config is not None else DepthMetricAccumulator()
-    aog, aos, pnd = [], [], []
+    ranges = RangeStats(p_num_d_threshold)
     it = range(len(ds))
     if progress:
         from tqdm import tqdm
@@ -131,21 +130,75 @@ def eval_model(model, scene_dir: str | Path, *, num_src: int = 4, device="cpu", 
         acc.update(out["depth"][0], gt[::out["stages"][-1]["stride"], ::out["stages"][-1]["stride"]],
                    mask=None if mask is None else mask[::out["stages"][-1]["stride"], ::out["stages"][-1]["stride"]],
                    depth_interval=interval, key="final")
-        valid = (gt > 0) & torch.isfinite(gt)
-        if int(valid.sum()) > 0:
-            if "stage2_range" in out:
-                r = range_overlap(out["stage2_range"][0].tolist(), gt_depth_range(gt, mask))
-                aog.append(r.aog)
-                aos.append(r.aos)
-            pnd.append(p_num_d(out["depth"][0], gt, mask, threshold=p_num_d_threshold))
-    res = {"stages": {k: acc.result(k) for k in acc.keys}, "p_num_d": float(np.mean(pnd)) if pnd else float("nan"),
-           "p_num_d_threshold": p_num_d_threshold}
-    if aog:
+        ranges.add(out, gt, mask)
+    return {"stages": {k: acc.result(k) for k in acc.keys}, **ranges.result()}
+
+
+class RangeStats:
+    """P_numD of the final depth and AOG / AOS of the stage-2 range, view by view (the
+    measures of :func:`eval_model` beyond the depth metrics), for any loop that runs the
+    network: :func:`eval_model`, or :func:`aramvs.pipeline.infer.infer_scene`'s ``on_view``
+    (:meth:`add_view`), so a caller that infers a scene need not run the network twice.
+    """
+
+    def __init__(self, p_num_d_threshold: float = 0.1, scene_dir: str | Path | None = None):
+        self.threshold = p_num_d_threshold
+        self._scene = None if scene_dir is None else _load_scene(scene_dir)
+        self.views = 0
+        self._pnd: list[float] = []
+        self._aog: list[float] = []
+        self._aos: list[float] = []
+
+    def add(self, out: dict, gt, mask=None) -> None:
+        """One view: ``out`` the network's outputs of batch size 1 (``depth`` [1, H, W],
+        optionally ``stage2_range`` [1, 2]), ``gt`` [H, W] (0 or non-finite = invalid),
+        ``mask`` bool [H, W] or None."""
+        from aramvs.eval.ranges import gt_depth_range, p_num_d, range_overlap
+
+        gt = torch.as_tensor(gt)
+        mask = None if mask is None else torch.as_tensor(mask, dtype=torch.bool)
+        self.views += 1
+        if int(((gt > 0) & torch.isfinite(gt)).sum()) == 0:
+            return
+        if "stage2_range" in out:
+            r = range_overlap(out["stage2_range"][0].tolist(), gt_depth_range(gt, mask))
+            self._aog.append(r.aog)
+            self._aos.append(r.aos)
+        self._pnd.append(p_num_d(out["depth"][0], gt, mask, threshold=self.threshold))
+
+    def add_view(self, vid: int, out: dict, window: tuple[slice, slice]) -> None:
+        """One view of the scene given at construction, from outputs of a padded input:
+        ``window`` (rows, columns) is the image inside the padding."""
+        if self._scene is None:
+            raise ConfigError("RangeStats.add_view needs the scene_dir it was made with")
+        ys, xs = window
+        crop = {"depth": out["depth"][:, ys, xs]}
+        if "stage2_range" in out:
+            crop["stage2_range"] = out["stage2_range"]
+        gt, mask = _gt_maps(self._scene, vid, tuple(crop["depth"].shape[-2:]))
+        if gt is None:
+            self.views += 1
+            return
+        self.add(crop, torch.from_numpy(gt).to(crop["depth"].device),
+                 None if mask is None else torch.from_numpy(mask).to(crop["depth"].device))
+
+    def result(self) -> dict:
+        """{"p_num_d", "p_num_d_threshold"} and, where the outputs had a stage-2 range,
+        "range": {"mean_aog", "mean_aos", "fscore"}."""
         from aramvs.eval.ranges import harmonic_mean
 
-        res["range"] = {"mean_aog": float(np.mean(aog)), "mean_aos": float(np.mean(aos)),
-                        "fscore": harmonic_mean(float(np.mean(aog)), float(np.mean(aos)))}
-    return res
+        res = {"p_num_d": float(np.mean(self._pnd)) if self._pnd else float("nan"),
+               "p_num_d_threshold": self.threshold}
+        if self._aog:
+            aog, aos = float(np.mean(self._aog)), float(np.mean(self._aos))
+            res["range"] = {"mean_aog": aog, "mean_aos": aos, "fscore": harmonic_mean(aog, aos)}
+        return res
+
+
+def _load_scene(scene_dir):
+    from aramvs.data.scene import Scene
+
+    return Scene.load(scene_dir)
 
 
 #: Scene units -> factor on the DTU protocol's millimetre settings (0.2 mm spacing, 20 mm cut).

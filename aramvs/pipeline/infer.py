@@ -142,7 +142,7 @@ def _check_fingerprint(out: Path, fingerprint: dict, rank: int) -> None:
 
 def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: InferConfig = InferConfig(), *,
                 device: torch.device | str = "cpu", rank: int = 0, world_size: int = 1, progress: bool = True,
-                model_id: str | None = None, timings: dict | None = None) -> list[dict]:
+                model_id: str | None = None, timings: dict | None = None, on_view=None) -> list[dict]:
     """Run the model on every view of a scene and write the outputs (see module docstring).
 
     Steps: open the scene (:func:`_open_scene`), prepare the output folder and refuse one
@@ -173,6 +173,11 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the copies to the
             host and the checks between.
+        on_view: if given, called as ``on_view(view, outputs, window)`` for every view
+            inferred now (not those skipped as done), with the network's output dict (batch
+            size 1, on the device) and the (rows, columns) slices of the image inside the
+            padding: for measures beyond the written maps, taken from the one network pass
+            (the scoreboard's P_numD and stage-2 range, :class:`aramvs.pipeline.evaluate.RangeStats`).
 
     Returns:
         One record per view of this shard: view, status ("done" | "skipped"), seconds,
@@ -220,6 +225,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             res, secs, peak = _run_network(model, item, device, config.amp, vid)
             clock["network"] += secs
             arrays = _view_arrays(item, ds.plan(i), res, config)
+            if on_view is not None:
+                on_view(vid, res, ds.plan(i).valid_window)
             del res
             rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
                    "sources": list(srcs), "device": str(device)}

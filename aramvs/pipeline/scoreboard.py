@@ -11,7 +11,9 @@ the first ``scenes`` seeds of each family's block of :data:`aramvs.synth.splits.
   depth, 1st / 99th percentile widened 5 %; the same for every method), abs-rel and
   delta < 1.25, view means per scene;
 * the network also: P_numD (share of pixels within ``p_num_d_threshold`` depth units of the
-  truth) and AOG / AOS of its stage-2 range (:func:`aramvs.pipeline.evaluate.eval_model`);
+  truth) and AOG / AOS of its stage-2 range (:class:`aramvs.pipeline.evaluate.RangeStats`,
+  the measures of :func:`~aramvs.pipeline.evaluate.eval_model`, taken from the inference
+  pass itself, so the network runs once per view);
 * the cloud after fusion (the same :class:`~aramvs.ops.fusion.FusionConfig` for every
   method) against the scene's ``gt/points.ply`` by the DTU protocol scaled to the scene
   (:func:`~aramvs.pipeline.evaluate.eval_cloud`); accuracy and completeness are reported in
@@ -190,14 +192,18 @@ def _synthetic_job(method: str, model, scene_dir: Path, run_dir: Path, config: S
     """Infer, fuse and measure one scene with one method (see the module docstring).
 
     Everything runs on ``device``, the cloud metrics included. ``clock`` (optional) gets a lap
-    per phase: infer, fuse, depth_eval, cloud_eval and (network) model_eval."""
-    from aramvs.pipeline.evaluate import eval_cloud, eval_depth_folder, eval_model, scene_dtu_scale
+    per phase: infer, fuse, depth_eval, cloud_eval and (network) model_eval (0 unless views
+    inferred by an earlier, interrupted run make a second pass necessary)."""
+    from aramvs.pipeline.evaluate import RangeStats, eval_cloud, eval_depth_folder, eval_model, scene_dtu_scale
     from aramvs.pipeline.fuse import fuse_folder
     from aramvs.pipeline.infer import InferConfig, infer_scene
 
     lap = (clock or _PhaseClock(device)).lap
-    infer_scene(scene_dir, model, run_dir / "depth", InferConfig(num_src=config.num_src, previews=False),
-                device=device, progress=False, model_id=model_id)
+    # the network's P_numD and stage-2 range come from the inference pass itself
+    ranges = RangeStats(config.p_num_d_threshold, scene_dir) if method == "network" else None
+    records = infer_scene(scene_dir, model, run_dir / "depth", InferConfig(num_src=config.num_src, previews=False),
+                          device=device, progress=False, model_id=model_id,
+                          on_view=None if ranges is None else ranges.add_view)
     lap("infer")
     cloud = fuse_folder(run_dir / "depth", run_dir / "cloud.ply", config.fusion, scene_dir=scene_dir, device=device,
                         backend=backend, progress=False, overwrite=True)
@@ -214,8 +220,11 @@ def _synthetic_job(method: str, model, scene_dir: Path, run_dir: Path, config: S
         m.update({k: float("nan") for k in ("accuracy", "completeness", "overall")})
     lap("cloud_eval")
     if method == "network":
-        em = eval_model(model, scene_dir, num_src=config.num_src, device=device, progress=False,
-                        p_num_d_threshold=config.p_num_d_threshold)
+        if ranges.views == len(records):
+            em = ranges.result()
+        else:  # views inferred by an earlier, interrupted run: measure them all again
+            em = eval_model(model, scene_dir, num_src=config.num_src, device=device, progress=False,
+                            p_num_d_threshold=config.p_num_d_threshold)
         m["p_num_d"] = _finite(em["p_num_d"])
         rng = em.get("range", {})
         m["aog"], m["aos"] = _finite(rng.get("mean_aog")), _finite(rng.get("mean_aos"))

@@ -228,3 +228,50 @@ def test_dtu_mask_job_on_real_scan24(shared_data, tmp_path):
     for k in ("coverage", "precision", "hull_share"):
         assert 0.0 < s[k] <= 1.0, (k, s)
     assert s["determined"] > 0.5 * s["points"]
+
+
+def test_range_measures_from_the_inference_pass_equal_eval_models(tmp_path):
+    """The scoreboard takes P_numD and AOG / AOS from infer_scene's one network pass
+    (RangeStats through on_view); they are eval_model's, which runs the network again."""
+    import torch
+
+    from aramvs.model import ARAIMVSNet, ModelConfig
+    from aramvs.pipeline.evaluate import RangeStats, eval_model
+    from aramvs.pipeline.infer import InferConfig, infer_scene
+    from aramvs.synth import generate_scene, preset
+
+    scene = generate_scene(preset("tiny", seed=5, num_views=4, width=128, height=64), tmp_path / "s",
+                           progress=False)
+    torch.manual_seed(0)
+    model = ARAIMVSNet(ModelConfig(num_planes=(8, 8, 4, 4), feature_channels=(16, 8, 8, 4),
+                                   unet_base_channels=4)).eval()
+    stats = RangeStats(0.5, scene)
+    seen = []
+
+    def on_view(vid, out, window):
+        seen.append(vid)
+        stats.add_view(vid, out, window)
+
+    records = infer_scene(scene, model, tmp_path / "depth", InferConfig(num_src=2, previews=False),
+                          progress=False, on_view=on_view)
+    assert sorted(seen) == [0, 1, 2, 3] and stats.views == len(records) == 4
+    got = stats.result()
+    ref = eval_model(model, scene, num_src=2, progress=False, p_num_d_threshold=0.5)
+    assert got["p_num_d"] == pytest.approx(ref["p_num_d"], abs=1e-6)
+    assert 0 < got["p_num_d"] < 1
+    for k in ("mean_aog", "mean_aos", "fscore"):
+        assert got["range"][k] == pytest.approx(ref["range"][k], abs=1e-6)
+    # a rerun skips the finished views: the hook sees none of them, so the scoreboard knows
+    # to measure again rather than report a mean over no views
+    again = RangeStats(0.5, scene)
+    infer_scene(scene, model, tmp_path / "depth", InferConfig(num_src=2, previews=False), progress=False,
+                on_view=again.add_view)
+    assert again.views == 0 and math.isnan(again.result()["p_num_d"])
+
+
+def test_range_stats_add_view_needs_its_scene():
+    from aramvs.errors import ConfigError
+    from aramvs.pipeline.evaluate import RangeStats
+
+    with pytest.raises(ConfigError, match="scene_dir"):
+        RangeStats().add_view(0, {"depth": None}, (slice(None), slice(None)))
