@@ -44,29 +44,6 @@ for name in "${names[@]}"; do
     --synth-workers "${SYNTH_WORKERS:-3}" >> "$run.out" 2>&1 &
   pids+=($!)
 done
-# SIGTERM after SECONDS: each trainer finishes its step and writes its checkpoint
-( sleep "$budget"; kill -TERM "${pids[@]}" 2>/dev/null; sleep 50; kill -KILL "${pids[@]}" 2>/dev/null ) >/dev/null 2>&1 &
-watch=$!
-wait "${pids[@]}"
-pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
-for name in "${names[@]}"; do
-  grep -v 'libpng warning' "/tmp/ablate_$name.out" | tail -n 2
-  python3 - "/tmp/ablate_$name" "$out/ablate_$name.pt" "$name" <<'PY'
-import json, statistics as st, sys
-from aramvs.checkpoint import load_checkpoint, save_checkpoint
-run, dest, name = sys.argv[1:]
-ck = load_checkpoint(run + "/ckpt/last.pt")
-save_checkpoint(dest, dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
-                           train_config=ck["train_config"],
-                           meta={"tag": "ablation-final", "summary": f"ablation {name}: step {ck['step']} from scratch"}))
-recs = list(map(json.loads, open(run + "/train_log.jsonl")))
-tr = [r for r in recs if "loss" in r]
-val = [r for r in recs if "val" in r]
-print(f"{name}: step {ck['step']}  last-20 loss {st.median(r['loss'] for r in tr[-20:]):.3f}  "
-      f"sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}  "
-      f"last val e1 {val[-1]['val']['all']['e1'] if val else None}")
-PY
-done
-tar czf "$out/ablate_logs.tgz" -C /tmp ablate_full/train_log.jsonl ablate_adia_linear/train_log.jsonl \
-  ablate_adia_off/train_log.jsonl ablate_adrp_off/train_log.jsonl \
-  ablate_full.out ablate_adia_linear.out ablate_adia_off.out ablate_adrp_off.out
+# SIGTERM after SECONDS, then the weights and logs into $OUT
+source training/ablate_finish.sh
+finish_ablations "$budget" "$out" "" "${pids[@]}"

@@ -44,27 +44,6 @@ for name in "${names[@]}"; do
     > "/tmp/ablate_$name.out" 2>&1 &
   pids+=($!)
 done
-# SIGTERM after SECONDS: each trainer finishes its step and writes its checkpoint
-( sleep "$budget"; kill -TERM "${pids[@]}" 2>/dev/null; sleep 60; kill -KILL "${pids[@]}" 2>/dev/null ) >/dev/null 2>&1 &
-watch=$!
-wait "${pids[@]}"
-pkill -P "$watch" 2>/dev/null; kill "$watch" 2>/dev/null
-for name in "${names[@]}"; do
-  grep -v 'libpng warning' "/tmp/ablate_$name.out" | tail -n 2
-  python3 - "/tmp/ablate_$name" "$out/ablate_$name.pt" "$name" <<'PY'
-import json, os, statistics as st, sys
-from aramvs.checkpoint import load_checkpoint, save_checkpoint
-run, dest, name = sys.argv[1:]
-ck = load_checkpoint(run + "/ckpt/last.pt")
-save_checkpoint(dest, dict(model_config=ck["model_config"], model=ck["model"], step=ck["step"],
-                           train_config=ck["train_config"],
-                           meta={"tag": "ablation-final",
-                                 "summary": f"ablation {name}: step {ck['step']}, {os.environ.get('INIT') and 'from ' + os.environ['INIT'] or 'from scratch'}"}))
-tr = [r for r in map(json.loads, open(run + "/train_log.jsonl")) if "loss" in r]
-print(f"{name}: steps {ck['step']}  last-20 loss {st.median(r['loss'] for r in tr[-20:]):.3f}  "
-      f"sec/step {st.median(r.get('sec', 0) for r in tr[-20:]):.3f}")
-PY
-done
-tar czf "$out/ablate_logs.tgz" -C /tmp ablate_full/train_log.jsonl ablate_adia_linear/train_log.jsonl \
-  ablate_adia_off/train_log.jsonl ablate_adrp_off/train_log.jsonl \
-  ablate_full.out ablate_adia_linear.out ablate_adia_off.out ablate_adrp_off.out
+# SIGTERM after SECONDS, then the weights and logs into $OUT
+source training/ablate_finish.sh
+finish_ablations "$budget" "$out" "${INIT:+from $INIT}" "${pids[@]}"
