@@ -142,8 +142,10 @@ class RangeStats:
     """
 
     def __init__(self, p_num_d_threshold: float = 0.1, scene_dir: str | Path | None = None):
+        from aramvs.data.scene import Scene
+
         self.threshold = p_num_d_threshold
-        self._scene = None if scene_dir is None else _load_scene(scene_dir)
+        self._scene = None if scene_dir is None else Scene.load(scene_dir)
         self.views = 0
         self._pnd: list[float] = []
         self._aog: list[float] = []
@@ -193,12 +195,6 @@ class RangeStats:
             aog, aos = float(np.mean(self._aog)), float(np.mean(self._aos))
             res["range"] = {"mean_aog": aog, "mean_aos": aos, "fscore": harmonic_mean(aog, aos)}
         return res
-
-
-def _load_scene(scene_dir):
-    from aramvs.data.scene import Scene
-
-    return Scene.load(scene_dir)
 
 
 #: Scene units -> factor on the DTU protocol's millimetre settings (0.2 mm spacing, 20 mm cut).

@@ -354,9 +354,9 @@ def run_scoreboard(out_dir: str | Path, config: ScoreboardConfig = ScoreboardCon
                 dtu[method] = metrics
             else:
                 results[method][name] = {"family": fam, **metrics}
-            if done is None:
-                write_table(n_done + 1)
             n_done += 1
+            if done is None:
+                write_table(n_done)
             if bar is not None:
                 bar.update(1)
     finally:
