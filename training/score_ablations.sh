@@ -9,7 +9,7 @@
 # 2. the synthetic test split, 3 scenes a family at 320x256, 8 views, 4 sources, and DTU
 #    scan 24 at 640x512 on reference views 0, 1, 2, 9-13 (the README's CPU table), one
 #    scoreboard per model into OUT/sb_<name>/ (the scenes cached in CACHE, default OUT/cache).
-# OUT defaults to DIR/scores. Every step resumes: a finished scoreboard job is skipped.
+# OUT defaults to DIR/scores. A rerun redoes the validation and skips finished scoreboard jobs.
 set -euo pipefail
 dir=$1; out=${2:-$1/scores}
 py=${PYTHON:-.venv/bin/python}
