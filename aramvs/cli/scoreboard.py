@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dtu-views", default=None, help="only these DTU reference views, e.g. 0-9 (default: all 49)")
     p.add_argument("--cache", default=None, help="rendered scenes (default OUT/cache)")
     p.add_argument("--synth-device", default="cpu", help="Warp device that renders the scenes (default cpu)")
+    p.add_argument("--render-only", action="store_true",
+                   help="only render the synthetic scenes into the cache (no method runs; e.g. one process per "
+                        "family before several scoreboards share the cache)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
 
@@ -77,7 +80,7 @@ def run(args) -> int:
     from aramvs.cli.infer import load_model, parse_views, resolve_device
     from aramvs.eval.baselines import PlaneSweepConfig
     from aramvs.ops.fusion import FusionConfig
-    from aramvs.pipeline.scoreboard import ScoreboardConfig, run_scoreboard
+    from aramvs.pipeline.scoreboard import ScoreboardConfig, render_scenes, run_scoreboard
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     scene, masks = _dtu_folders(args.dtu)
@@ -86,6 +89,11 @@ def run(args) -> int:
                            methods=methods, plane_sweep=PlaneSweepConfig(window=args.window, planes=args.planes),
                            fusion=FusionConfig(min_views=args.min_views),
                            dtu_scene=scene, dtu_masks=masks, dtu_views=parse_views(args.dtu_views))
+    if args.render_only:
+        cache = Path(args.cache) if args.cache else Path(args.out) / "cache"
+        dirs = render_scenes(cfg, cache, synth_device=args.synth_device, progress=not args.no_progress)
+        print(f"{len(dirs)} scene(s) rendered or already in {cache}")
+        return 0
     info = resolve_device(args.device)
     model = model_id = None
     if "network" in methods:

@@ -137,6 +137,23 @@ def cached_scene(synth_cfg, cache_dir: Path, device: str) -> Path:
     return d
 
 
+def render_scenes(config: ScoreboardConfig, cache_dir: str | Path, *, synth_device: str = "cpu",
+                  progress: bool = True) -> list[Path]:
+    """Render every synthetic scene of the table into ``cache_dir`` (those missing), nothing else.
+
+    Lets several scoreboards (one per checkpoint) share one cache without two of them
+    rendering the same scene at once: render first (one process per family in parallel),
+    then score.
+    """
+    scenes = scene_configs(config)
+    it = scenes
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(scenes, desc="render", unit="scene", dynamic_ncols=True)
+    return [cached_scene(sc, Path(cache_dir), synth_device) for _, sc in it]
+
+
 def _cached_version(path: Path):
     try:
         return json.loads(path.read_text(encoding="utf-8")).get("version")

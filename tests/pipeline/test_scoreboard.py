@@ -275,3 +275,19 @@ def test_range_stats_add_view_needs_its_scene():
 
     with pytest.raises(ConfigError, match="scene_dir"):
         RangeStats().add_view(0, {"depth": None}, (slice(None), slice(None)))
+
+
+def test_render_only_fills_the_cache_and_runs_no_method(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    args = ["scoreboard", "--out", str(tmp_path / "table"), "--cache", str(cache), "--scenes", "1", "--families", "room",
+            "--size", "64x64", "--views", "3", "--dtu", "none", "--device", "cpu", "--no-progress", "--render-only"]
+    assert cli(args) == 0
+    assert "1 scene(s) rendered" in capsys.readouterr().out
+    (scene_dir,) = sorted(p for p in cache.iterdir() if not p.name.startswith("."))
+    assert scene_dir.name == "room_s1300_64x64_v3"
+    assert len(list((scene_dir / "depths").glob("*.pfm"))) == 3
+    assert not (tmp_path / "table" / "scoreboard.json").exists() and not (tmp_path / "table" / "runs").exists()
+    # a second call finds the scene and leaves it as it is
+    stamp = (scene_dir / "gt" / "scene.json").stat().st_mtime_ns
+    assert cli(args) == 0
+    assert (scene_dir / "gt" / "scene.json").stat().st_mtime_ns == stamp
