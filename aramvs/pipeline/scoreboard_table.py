@@ -127,3 +127,54 @@ def markdown_table(doc: dict) -> str:
               "| method | acc (mm) | comp (mm) | overall (mm) |", "|---|---|---|---|",
               f"| {p['method']} | {p['accuracy']:.3f} | {p['completeness']:.3f} | {p['overall']:.3f} |", ""]
     return "\n".join(lines)
+
+
+def merge_docs(labelled, families=("objects", "room", "weak")) -> dict:
+    """One table of several scoreboards (e.g. one per checkpoint), on the scenes all of them did.
+
+    Args:
+        labelled: ``[(label, scoreboard doc), ...]``; a doc's "network" rows are named by
+            its label, other methods (the plane sweep) by the method, taken from the first
+            doc that has them.
+        families: the synthetic families, in table order.
+
+    Returns:
+        {"rows": summary rows over the common scenes, "dtu": {name: mask scores},
+        "common": sorted common scene names, "done": {name: scenes each one finished}}.
+    """
+    results: dict = {}
+    dtu: dict = {}
+    for label, doc in labelled:
+        for method, scenes in doc["scenes"].items():
+            name = label if method == "network" else method
+            if name in results:
+                continue
+            results[name] = scenes
+            if method in doc.get("dtu", {}):
+                dtu[name] = doc["dtu"][method]
+    if not results:
+        return {"rows": [], "dtu": dtu, "common": [], "done": {}}
+    common = sorted(set.intersection(*(set(s) for s in results.values())))
+    rows = summary_rows({n: {k: s[k] for k in common} for n, s in results.items()}, families)
+    return {"rows": rows, "dtu": dtu, "common": common, "done": {n: len(s) for n, s in results.items()}}
+
+
+def merged_markdown(merged: dict, title: str = "Evaluation table, several models") -> str:
+    """The page of :func:`merge_docs`: synthetic rows on the common scenes, then DTU."""
+    lines = [f"# {title}", "",
+             f"Synthetic rows: the {len(merged['common'])} scene(s) every row finished "
+             f"(scenes done per row: {', '.join(f'{n} {k}' for n, k in merged['done'].items())}).", "",
+             "| method | split | scenes | " + " | ".join(c[1] for c in COLUMNS) + " |",
+             "|---|---|---|" + "---|" * len(COLUMNS)]
+    for r in merged["rows"]:
+        cells = [_fmt(r.get(k), f, d) for k, _, f, d in COLUMNS]
+        lines.append(f"| {r['method']} | {r['split']} | {r['scenes']} | " + " | ".join(cells) + " |")
+    lines += ["", "## Real DTU scan 24 (640x512, object-mask scores)", ""]
+    if merged["dtu"]:
+        lines += ["| method | views | points | coverage % | precision % | hull % |", "|---|---|---|---|---|---|"]
+        for m, s in merged["dtu"].items():
+            lines.append(f"| {m} | {s['views']} | {s['points']} | {_fmt(s['coverage'], 100, 1)} | "
+                         f"{_fmt(s['precision'], 100, 1)} | {_fmt(s['hull_share'], 100, 1)} |")
+    else:
+        lines.append("Not measured by any of the merged scoreboards.")
+    return "\n".join(lines) + "\n"

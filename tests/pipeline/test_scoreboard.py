@@ -291,3 +291,38 @@ def test_render_only_fills_the_cache_and_runs_no_method(tmp_path, capsys):
     stamp = (scene_dir / "gt" / "scene.json").stat().st_mtime_ns
     assert cli(args) == 0
     assert (scene_dir / "gt" / "scene.json").stat().st_mtime_ns == stamp
+
+
+def test_merged_tables_compare_models_on_the_scenes_all_of_them_finished(tmp_path):
+    import subprocess
+    import sys
+
+    from aramvs.pipeline.scoreboard_table import merge_docs, merged_markdown
+
+    dtu = {"coverage": 0.7, "precision": 0.9, "hull_share": 0.8, "views": 49, "points": 10}
+    a = {"scenes": {"network": {"o1": {"family": "objects", "e1": 0.1}, "r1": {"family": "room", "e1": 0.5}},
+                    "planesweep": {"o1": {"family": "objects", "e1": 0.6}, "r1": {"family": "room", "e1": 0.8}}},
+         "dtu": {"network": dtu}}
+    b = {"scenes": {"network": {"o1": {"family": "objects", "e1": 0.3}}}, "dtu": {}}
+    m = merge_docs([("shipped", a), ("ablation", b)], ("objects", "room"))
+    assert m["common"] == ["o1"] and m["done"] == {"shipped": 2, "planesweep": 2, "ablation": 1}
+    rows = {(r["method"], r["split"]): r for r in m["rows"]}
+    assert rows[("shipped", "all")]["e1"] == pytest.approx(0.1)  # r1 is left out: "ablation" lacks it
+    assert rows[("ablation", "objects")]["e1"] == pytest.approx(0.3) and ("shipped", "room") not in rows
+    assert list(m["dtu"]) == ["shipped"]
+    md = merged_markdown(m, "T")
+    assert "| ablation | all | 1 |" in md and "| shipped | 49 | 10 | 70.0 | 90.0 | 80.0 |" in md
+    # the script reads scoreboard folders by LABEL=DIR and names a missing one
+    for name, doc in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "scoreboard.json").write_text(json.dumps(doc))
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[2] / "training" / "merge_tables.py"
+    script = [sys.executable, str(tool), "--out", str(tmp_path / "m.md")]
+    r = subprocess.run(script + [f"shipped={tmp_path / 'a'}", f"ablation={tmp_path / 'b'}"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "m.md").read_text() == md.replace("# T", "# Evaluation table, several models")
+    r = subprocess.run(script + [f"x={tmp_path / 'nope'}"], capture_output=True, text=True)
+    assert r.returncode == 2 and "nope" in r.stderr and "scoreboard.json" in r.stderr

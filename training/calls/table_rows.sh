@@ -18,7 +18,7 @@
 #   ROOT=/tmp/tr SYNTH_DEVICE=cpu DTU=none SEED=none EXTRA="--scenes 1 --size 64x64 --views 3 --device cpu" \
 #     OUT=/tmp/tr_out bash training/calls/table_rows.sh 300 runs/abl
 set -u
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 PYTORCH_CUDA_ALLOC_CONF=expandable_segments:True
 end=$1
 abl_dir=${2:-}
 R=${ROOT:-/tmp}
@@ -45,8 +45,14 @@ if [ -n "$abl_dir" ]; then
   for pt in "$abl_dir"/ablate_*.pt; do
     name=$(basename "$pt" .pt); name=${name#ablate_}
     dirs="$dirs abl_$name"
-    ( OMP_NUM_THREADS=3 timeout -s TERM -k 15 $left $sb --out $R/abl_$name --checkpoint "$pt" --methods network \
-        >> $R/abl_$name.log 2>&1; echo "abl_$name rc $? at $SECONDS s" >> $R/abl_$name.log ) &
+    # a job that runs out of GPU memory beside the others is tried again (finished jobs are kept)
+    ( for try in 1 2 3; do
+        [ $(( end - SECONDS )) -gt 30 ] || break
+        OMP_NUM_THREADS=3 timeout -s TERM -k 15 $(( end - SECONDS )) $sb --out $R/abl_$name --checkpoint "$pt" \
+          --methods network >> $R/abl_$name.log 2>&1
+        rc=$?; echo "abl_$name rc $rc at $SECONDS s (try $try)" >> $R/abl_$name.log
+        [ $rc -eq 1 ] || break
+      done ) &
   done
 fi
 wait
