@@ -118,7 +118,7 @@ class HullScores:
 
 
 def visual_hull_inside(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks: np.ndarray, *,
-                       min_views: int = 3, chunk: int = 1 << 20) -> tuple[np.ndarray, np.ndarray]:
+                       min_views: int = 3, chunk: int = 1 << 20, device=None) -> tuple[np.ndarray, np.ndarray]:
     """Which points lie inside the visual hull of object masks.
 
     A point projects to the nearest pixel of every view; a view counts when the point is in
@@ -132,6 +132,9 @@ def visual_hull_inside(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks
         masks: bool [N, H, W] object masks.
         min_views: least number of views a point must land in to be determined (>= 1).
         chunk: points per batch (memory).
+        device: None: NumPy; a torch device ("cpu", "cuda"): the same arithmetic in float64
+            torch there (the DTU scan's 9 M points x 49 views: seconds on a GPU instead of
+            most of a minute), with the same results.
 
     Returns:
         (inside bool [P] (False for undetermined points), views int [P]: how many views count).
@@ -143,6 +146,9 @@ def visual_hull_inside(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks
                           f"{masks.shape}, {Ks.shape}, {Es.shape}")
     if min_views < 1:
         raise ConfigError(f"visual_hull_inside: min_views must be >= 1, got {min_views}")
+    if device is not None:
+        inside, views = _hull_torch(points, Ks, Es, masks, chunk, device)
+        return inside & (views >= min_views), views
     N, H, W = masks.shape
     inside = np.ones(len(points), bool)
     views = np.zeros(len(points), np.int32)
@@ -169,8 +175,42 @@ def visual_hull_inside(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks
     return inside & (views >= min_views), views
 
 
+def _hull_torch(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks: np.ndarray, chunk: int, device):
+    """:func:`visual_hull_inside`'s loop in float64 torch on ``device`` (round half to even
+    like ``np.rint``, so both paths pick the same pixels)."""
+    import torch
+
+    dev = torch.device(device)
+    N, H, W = masks.shape
+    R = torch.from_numpy(np.ascontiguousarray(Es[:, :3, :3])).to(dev)
+    t = torch.from_numpy(np.ascontiguousarray(Es[:, :3, 3])).to(dev)
+    K = torch.from_numpy(np.ascontiguousarray(Ks)).to(dev)
+    M = torch.from_numpy(np.ascontiguousarray(masks)).to(dev).reshape(N, H * W)
+    inside = np.ones(len(points), bool)
+    views = np.zeros(len(points), np.int32)
+    for a in range(0, len(points), chunk):
+        p = torch.from_numpy(np.ascontiguousarray(points[a:a + chunk])).to(dev)
+        ok_all = torch.ones(len(p), dtype=torch.bool, device=dev)
+        cnt = torch.zeros(len(p), dtype=torch.int32, device=dev)
+        for k in range(N):
+            cam = p @ R[k].T + t[k]
+            front = cam[:, 2] > 1e-9
+            uvw = cam @ K[k].T
+            zs = torch.where(front, uvw[:, 2], torch.ones_like(uvw[:, 2]))
+            u = torch.round(uvw[:, 0] / zs)
+            v = torch.round(uvw[:, 1] / zs)
+            seen = front & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+            idx = torch.where(seen, v * W + u, torch.zeros_like(u)).to(torch.int64)
+            hit = M[k][idx] & seen
+            ok_all &= ~seen | hit
+            cnt += seen.to(torch.int32)
+        inside[a:a + chunk] = ok_all.cpu().numpy()
+        views[a:a + chunk] = cnt.cpu().numpy()
+    return inside, views
+
+
 def hull_scores(points: np.ndarray, Ks: np.ndarray, Es: np.ndarray, masks: np.ndarray, *,
-                min_views: int = 3) -> HullScores:
+                min_views: int = 3, device=None) -> HullScores:
     """(c) of the module docstring: see :func:`visual_hull_inside` for the arguments."""
-    inside, views = visual_hull_inside(points, Ks, Es, masks, min_views=min_views)
+    inside, views = visual_hull_inside(points, Ks, Es, masks, min_views=min_views, device=device)
     return HullScores(int(len(views)), int((views >= min_views).sum()), int(inside.sum()), int(min_views))

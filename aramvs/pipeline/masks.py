@@ -60,7 +60,8 @@ def load_object_masks(masks_dir: str | Path, view_ids, size_wh: tuple[int, int],
 
 
 def score_mask_folder(cloud_ply: str | Path, scene_dir: str | Path, masks_dir: str | Path, *,
-                      kept_dir: str | Path | None = None, config: MaskScoreConfig = DTU_640x512) -> dict:
+                      kept_dir: str | Path | None = None, config: MaskScoreConfig = DTU_640x512,
+                      device=None) -> dict:
     """The three mask scores of one fused reconstruction.
 
     Args:
@@ -69,6 +70,7 @@ def score_mask_folder(cloud_ply: str | Path, scene_dir: str | Path, masks_dir: s
             views are used).
         masks_dir: object masks ``{id:08d}.png`` (any resolution mapped by ``config``).
         kept_dir: the per-view kept masks (default: ``<cloud>_masks/`` beside the PLY).
+        device: where the visual-hull test runs (None: NumPy; a torch device, e.g. "cuda").
 
     Returns:
         {"coverage", "precision", "hull_share", "views", per-view "per_view": [...],
@@ -104,6 +106,6 @@ def score_mask_folder(cloud_ply: str | Path, scene_dir: str | Path, masks_dir: s
     points, _ = read_ply(cloud_ply)
     Ks = np.stack([scene.views[v].camera.K for v in ids])
     Es = np.stack([scene.views[v].camera.E for v in ids])
-    hull = hull_scores(points, Ks, Es, np.stack([obj[v] for v in ids]), min_views=config.min_views)
+    hull = hull_scores(points, Ks, Es, np.stack([obj[v] for v in ids]), min_views=config.min_views, device=device)
     return {**total.to_dict(), **hull.to_dict(), "views": len(kept_files), "hull_views": len(ids),
             "per_view": per_view}

@@ -266,7 +266,11 @@ def dtu_mask_job(model, run_dir: Path, config: ScoreboardConfig, *, device="cpu"
     fuse_folder(run_dir / "depth", run_dir / "cloud.ply", config.fusion, scene_dir=config.dtu_scene, device=device,
                 backend=backend, progress=False, overwrite=True)
     lap("fuse")
-    s = score_mask_folder(run_dir / "cloud.ply", config.dtu_scene, config.dtu_masks, config=DTU_640x512)
+    # the hull test in torch on a GPU (seconds for the scan's millions of points); NumPy on the
+    # CPU, where it is the faster of the two (measured: 4.4 s against 5.3 s, 2 M points x 49 views)
+    hull_device = device if torch.device(device).type == "cuda" else None
+    s = score_mask_folder(run_dir / "cloud.ply", config.dtu_scene, config.dtu_masks, config=DTU_640x512,
+                          device=hull_device)
     lap("mask_eval")
     return {k: s[k] for k in ("coverage", "precision", "hull_share", "views", "points", "determined")}
 

@@ -77,6 +77,25 @@ def test_visual_hull_keeps_the_sphere_and_carves_away_the_rest():
         visual_hull_inside(on_sphere, Ks[:2], Es, masks)
 
 
+def test_visual_hull_torch_path_picks_the_same_pixels_as_numpy():
+    Ks, Es, masks = _ring()
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([rng.normal(scale=1.2, size=(3000, 3)), [[0, 0, 0], [100.0, 0, 0]]])
+    # points whose projection lands half-way between two pixels: both paths round half to even
+    K, E = Ks[0], Es[0]
+    uv = np.array([[10.5, 7.0], [11.5, 8.5], [3.0, 4.5]])
+    cam = np.linalg.inv(K) @ np.concatenate([uv * 2.0, 2.0 * np.ones((3, 1))], 1).T
+    Einv = np.linalg.inv(E)
+    pts = np.concatenate([pts, (Einv[:3, :3] @ cam + Einv[:3, 3:4]).T])
+    ref = visual_hull_inside(pts, Ks, Es, masks, min_views=2, chunk=1000)
+    got = visual_hull_inside(pts, Ks, Es, masks, min_views=2, chunk=777, device="cpu")
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+    assert ref[0].any() and not ref[0].all() and got[1].dtype == np.int32
+    s = hull_scores(pts, Ks, Es, masks, device="cpu")
+    assert s == hull_scores(pts, Ks, Es, masks)
+
+
 def test_real_dtu_masks_align_across_views(shared_data):
     """The 1600x1200 masks map onto the 640x512 crop, and the 49 views carve a hull that holds
     part, not all, of a ray through view 0's object (a smoke test of masks and cameras
