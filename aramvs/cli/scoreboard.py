@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (results, cache, scoreboard.json / .md)")
     p.add_argument("--checkpoint", default="bundled", help="network weights (.pt); 'bundled' = the shipped model")
     p.add_argument("--methods", default="network,planesweep", help="comma-separated: network, planesweep")
-    p.add_argument("--scenes", type=int, default=10, help="scenes per family (default 10)")
+    p.add_argument("--scenes", type=int, default=10, help="scenes per family (default 10; 0: the DTU rows only)")
     p.add_argument("--families", default="objects,room,weak", help="comma-separated: objects, room, weak")
     p.add_argument("--size", default="640x512", help="synthetic image size WxH (default 640x512)")
     p.add_argument("--views", type=int, default=20, help="views per synthetic scene (default 20)")

@@ -59,7 +59,8 @@ class ScoreboardConfig:
     """What the table measures.
 
     Attributes:
-        scenes: scenes per family (the first seeds of the family's test block; <= 300).
+        scenes: scenes per family (the first seeds of the family's test block; <= 300;
+            0: no synthetic scene, the DTU rows only).
         size: (width, height) of the rendered scenes.
         num_views: views per synthetic scene.
         num_src: source views per reference (synthetic scenes and DTU).
@@ -87,8 +88,10 @@ class ScoreboardConfig:
     dtu_views: tuple[int, ...] | None = None
 
     def __post_init__(self):
-        if not 1 <= self.scenes <= 300:
-            raise ConfigError(f"scoreboard: scenes per family must be in 1..300, got {self.scenes}")
+        if not 0 <= self.scenes <= 300:
+            raise ConfigError(f"scoreboard: scenes per family must be in 0..300, got {self.scenes}")
+        if self.scenes == 0 and self.dtu_scene is None:
+            raise ConfigError("scoreboard: 0 synthetic scenes and no DTU scene: nothing to measure")
         bad = [f for f in self.families if f not in FAMILY_KINDS]
         if bad or not self.families:
             raise ConfigError(f"scoreboard: unknown families {bad} (known: {', '.join(FAMILY_KINDS)})")
@@ -107,6 +110,8 @@ def scene_configs(config: ScoreboardConfig) -> list[tuple[str, object]]:
     """(family, SynthConfig) of every synthetic scene of the table, in table order."""
     from aramvs.synth.splits import split_configs
 
+    if config.scenes == 0:
+        return []
     return [(fam, c) for fam in config.families
             for c in split_configs("test", FAMILY_KINDS[fam], config.scenes, size=tuple(config.size),
                                    num_views=config.num_views)]

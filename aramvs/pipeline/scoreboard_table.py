@@ -134,8 +134,9 @@ def merge_docs(labelled, families=("objects", "room", "weak")) -> dict:
 
     Args:
         labelled: ``[(label, scoreboard doc), ...]``; a doc's "network" rows are named by
-            its label, other methods (the plane sweep) by the method, taken from the first
-            doc that has them.
+            its label, other methods (the plane sweep) by the method. A name given by
+            several docs (one label for a synthetic run and a DTU-only run) gets the union of
+            their scenes; where two docs have the same scene or DTU row, the first one's.
         families: the synthetic families, in table order.
 
     Returns:
@@ -147,15 +148,14 @@ def merge_docs(labelled, families=("objects", "room", "weak")) -> dict:
     for label, doc in labelled:
         for method, scenes in doc["scenes"].items():
             name = label if method == "network" else method
-            if name in results:
-                continue
-            results[name] = scenes
-            if method in doc.get("dtu", {}):
-                dtu[name] = doc["dtu"][method]
-    if not results:
-        return {"rows": [], "dtu": dtu, "common": [], "done": {}}
-    common = sorted(set.intersection(*(set(s) for s in results.values())))
-    rows = summary_rows({n: {k: s[k] for k in common} for n, s in results.items()}, families)
+            mine = results.setdefault(name, {})
+            for k, v in scenes.items():
+                mine.setdefault(k, v)
+        for method, scores in doc.get("dtu", {}).items():
+            dtu.setdefault(label if method == "network" else method, scores)
+    with_scenes = [set(s) for s in results.values() if s]
+    common = sorted(set.intersection(*with_scenes)) if with_scenes else []
+    rows = summary_rows({n: {k: s[k] for k in common} for n, s in results.items() if s}, families)
     return {"rows": rows, "dtu": dtu, "common": common, "done": {n: len(s) for n, s in results.items()}}
 
 

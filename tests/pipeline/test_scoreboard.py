@@ -174,7 +174,12 @@ def test_scoreboard_settings_are_checked():
     with pytest.raises(ConfigError, match="methods"):
         ScoreboardConfig(methods=("colmap",))
     with pytest.raises(ConfigError, match="scenes"):
+        ScoreboardConfig(scenes=-1)
+    with pytest.raises(ConfigError, match="nothing to measure"):
         ScoreboardConfig(scenes=0)
+    from aramvs.pipeline.scoreboard import scene_configs
+
+    assert scene_configs(ScoreboardConfig(scenes=0, dtu_scene="d", dtu_masks="m")) == []  # the DTU rows only
     with pytest.raises(ConfigError, match="DTU"):
         ScoreboardConfig(dtu_scene="x")
 
@@ -310,6 +315,11 @@ def test_merged_tables_compare_models_on_the_scenes_all_of_them_finished(tmp_pat
     assert rows[("shipped", "all")]["e1"] == pytest.approx(0.1)  # r1 is left out: "ablation" lacks it
     assert rows[("ablation", "objects")]["e1"] == pytest.approx(0.3) and ("shipped", "room") not in rows
     assert list(m["dtu"]) == ["shipped"]
+    # a DTU-only run under the same label fills that label's DTU row and adds no scene
+    c = {"scenes": {"network": {}}, "dtu": {"network": {**dtu, "coverage": 0.5}}}
+    m2 = merge_docs([("shipped", a), ("ablation", b), ("ablation", c), ("dtu only", c)], ("objects", "room"))
+    assert m2["rows"] == m["rows"] and m2["dtu"]["ablation"]["coverage"] == 0.5
+    assert m2["dtu"]["shipped"]["coverage"] == 0.7 and m2["done"]["dtu only"] == 0
     md = merged_markdown(m, "T")
     assert "| ablation | all | 1 |" in md and "| shipped | 49 | 10 | 70.0 | 90.0 | 80.0 |" in md
     # the script reads scoreboard folders by LABEL=DIR and names a missing one
