@@ -4,7 +4,9 @@ Points are bucketed into cubic cells of side ``c`` and sorted by cell key; a que
 3x3x3 block of cells around its own, which holds every point within distance ``c`` of it. So a
 nearest neighbour found at distance <= c is exact; queries with nothing that close move on to a
 grid of twice the cell size, and so on up to the caller's bound (or to brute force, when that is
-cheaper). Work is chunked so that at most ``budget`` candidate pairs exist at a time.
+cheaper). Work is chunked so that at most ``budget`` candidate pairs exist at a time, and the
+27-cell look-ups are made for at most ``query_chunk`` queries at a time (they take about 2 kB a
+query: 20 M ground-truth points at once took tens of GB of GPU memory).
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ _OFFSETS27 = torch.tensor([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for
 # the cell itself plus 13 "forward" neighbours: each unordered cell pair appears once
 _OFFSETS14 = _OFFSETS27[[i for i, o in enumerate(_OFFSETS27.tolist()) if o > [0, 0, 0] or o == [0, 0, 0]]]
 DEFAULT_BUDGET = 1 << 22
+#: Queries whose neighbour-cell ranges exist at a time (about 2 kB each: 2 GB a chunk).
+QUERY_CHUNK = 1 << 20
 
 
 class Grid:
@@ -108,16 +112,24 @@ def _brute_min(q: torch.Tensor, ref: torch.Tensor, budget: int) -> torch.Tensor:
     return out
 
 
-def _grid_min(grid: Grid, q: torch.Tensor, budget: int) -> torch.Tensor:
+def _candidates(grid: Grid, q: torch.Tensor, query_chunk: int) -> int:
+    """How many (query, reference) pairs the 27 surrounding cells hold, over all queries."""
+    return sum(int(grid.ranges(q[a:a + query_chunk])[1].sum()) for a in range(0, q.shape[0], query_chunk))
+
+
+def _grid_min(grid: Grid, q: torch.Tensor, budget: int, query_chunk: int = QUERY_CHUNK) -> torch.Tensor:
     """Distance to the nearest candidate in the 27 surrounding cells (inf if none)."""
-    start, count = grid.ranges(q)
     out = torch.full((q.shape[0],), math.inf, dtype=q.dtype, device=q.device)
-    for b, e in _chunks(count.sum(1), budget):
-        rows, pos = _expand(start[b:e], count[b:e])
-        if rows.numel() == 0:
-            continue
-        d2 = (q[b:e][rows] - grid.sref[pos]).square().sum(1)
-        out[b:e] = out[b:e].scatter_reduce(0, rows, d2, reduce="amin")
+    for a in range(0, q.shape[0], query_chunk):
+        qa = q[a:a + query_chunk]
+        oa = out[a:a + query_chunk]
+        start, count = grid.ranges(qa)
+        for b, e in _chunks(count.sum(1), budget):
+            rows, pos = _expand(start[b:e], count[b:e])
+            if rows.numel() == 0:
+                continue
+            d2 = (qa[b:e][rows] - grid.sref[pos]).square().sum(1)
+            oa[b:e] = oa[b:e].scatter_reduce(0, rows, d2, reduce="amin")
     return out.sqrt()
 
 
@@ -129,7 +141,8 @@ def initial_cell(ref: torch.Tensor) -> float:
 
 
 def nn_distances(query: torch.Tensor, ref: torch.Tensor, *, bound: float | None = None,
-                 cell: float | None = None, budget: int = DEFAULT_BUDGET) -> torch.Tensor:
+                 cell: float | None = None, budget: int = DEFAULT_BUDGET,
+                 query_chunk: int = QUERY_CHUNK) -> torch.Tensor:
     """Exact distance from each query to its nearest reference point.
 
     Returns:
@@ -153,14 +166,13 @@ def nn_distances(query: torch.Tensor, ref: torch.Tensor, *, bound: float | None 
         grid = Grid(ref, c)
         todo = todo[grid.sort_queries(query[todo])]
         q = query[todo]
-        _, count = grid.ranges(q)
-        if int(count.sum()) >= q.shape[0] * ref.shape[0] or c > 2 * span + 1e-12:
+        if _candidates(grid, q, query_chunk) >= q.shape[0] * ref.shape[0] or c > 2 * span + 1e-12:
             d = _brute_min(q, ref, budget)  # brute force is no dearer here
             if bound is not None:
                 d = torch.where(d <= bound, d, torch.full_like(d, math.inf))
             out[todo] = d
             break
-        d = _grid_min(grid, q, budget)
+        d = _grid_min(grid, q, budget, query_chunk)
         done = d <= grid.cell
         out[todo[done]] = d[done]
         if last:
@@ -172,7 +184,8 @@ def nn_distances(query: torch.Tensor, ref: torch.Tensor, *, bound: float | None 
     return out
 
 
-def radius_pairs(points: torch.Tensor, radius: float, *, budget: int = DEFAULT_BUDGET):
+def radius_pairs(points: torch.Tensor, radius: float, *, budget: int = DEFAULT_BUDGET,
+                 query_chunk: int = QUERY_CHUNK):
     """All unordered pairs (i < j by sorted position) with ``|p_i - p_j| <= radius``.
 
     Returns:
@@ -180,22 +193,21 @@ def radius_pairs(points: torch.Tensor, radius: float, *, budget: int = DEFAULT_B
     """
     grid = Grid(points, radius)
     sp = grid.sref  # points in sorted (cell) order
-    start, count = grid.ranges(sp, _OFFSETS14)
-    own = torch.arange(sp.shape[0], device=sp.device)
     # in the point's own cell (offset index 0 is (0,0,0)) only look at later positions
     assert _OFFSETS14[0].tolist() == [0, 0, 0]
-    end0 = start[:, 0] + count[:, 0]
-    start = start.clone()
-    count = count.clone()
-    start[:, 0] = own + 1
-    count[:, 0] = (end0 - own - 1).clamp_min(0)
     ii, jj = [], []
-    for b, e in _chunks(count.sum(1), budget):
-        rows, pos = _expand(start[b:e], count[b:e])
-        rows = rows + b
-        keep = (sp[rows] - sp[pos]).norm(dim=1) <= radius
-        ii.append(grid.order[rows[keep]])
-        jj.append(grid.order[pos[keep]])
+    for a in range(0, sp.shape[0], query_chunk):
+        start, count = grid.ranges(sp[a:a + query_chunk], _OFFSETS14)
+        own = torch.arange(a, a + start.shape[0], device=sp.device)
+        end0 = start[:, 0] + count[:, 0]
+        start[:, 0] = own + 1
+        count[:, 0] = (end0 - own - 1).clamp_min(0)
+        for b, e in _chunks(count.sum(1), budget):
+            rows, pos = _expand(start[b:e], count[b:e])
+            rows = rows + a + b
+            keep = (sp[rows] - sp[pos]).norm(dim=1) <= radius
+            ii.append(grid.order[rows[keep]])
+            jj.append(grid.order[pos[keep]])
     if not ii:
         empty = torch.zeros(0, dtype=torch.long, device=points.device)
         return empty, empty

@@ -6,15 +6,15 @@
 # the call carries) in the background until TBL seconds of the call, and, with ABL > 0, the
 # four ablation trainers (training/gpu_ablate.sh) in front until ABL seconds. Keep TBL <= 585
 # and ABL <= TBL - 60 (a stopping trainer may take 50 s). Both resume on a warm machine
-# (/tmp/table, /tmp/ablate_*). On a fresh machine the table starts from the jobs finished on
-# 2026-12-23 (docs/tables/2026-12-23_h100_default_table_partial_results.tgz: their
-# result.json files, whose fingerprints name the bundle's sha256, so a new bundle redoes them).
+# (/tmp/table, /tmp/ablate_*). On a fresh machine the table starts from the jobs finished
+# (docs/tables/2026-12-24_gpu_default_table_results.tgz: all 62 of them, whose
+# fingerprints name the bundle's sha256, so only a new bundle redoes them).
 # Leaves in $OUT: table.tgz (scoreboard.json / .md and every result.json) and the
 # ablation files of training/gpu_ablate.sh.
 set -u
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 tbl=$(( $1 - SECONDS )); abl=$(( ${2:-0} - SECONDS ))
-seed=docs/tables/2026-12-23_h100_default_table_partial_results.tgz
+seed=docs/tables/2026-12-24_gpu_default_table_results.tgz
 if [ ! -d /tmp/table/runs ] && [ -f "$seed" ]; then
   mkdir -p /tmp/table && tar xzf "$seed" -C /tmp/table && echo "table seeded from $seed"
 fi

@@ -8,14 +8,15 @@
 # - with ABL_DIR (ablate_full.pt, ablate_adia_linear.pt, ablate_adia_off.pt,
 #   ablate_adrp_off.pt, carried), each ablation model, network only, into /tmp/abl_<name>.
 # The synthetic scenes are rendered first, one process per family, into the shared cache
-# /tmp/sbcache, so no two scoreboards render the same scene at once; then the scoreboards
-# run side by side (3 CPU threads each) until END seconds of the call. Everything resumes on
-# a warm machine; on a fresh one /tmp/table starts from the jobs finished on 2026-12-23
-# (docs/tables/2026-12-23_h100_default_table_partial_results.tgz, whose fingerprints name
-# the bundle's sha256). Leaves $OUT/tables.tgz: each folder's scoreboard.json / .md and
-# every result.json.
+# /tmp/sbcache, so no two scoreboards render the same scene at once; then the table's
+# scoreboard and the ablation models' (one after another: side by side, four of them took
+# 67-91 GB of GPU memory each at the peaks and ran out on an H200) run until END seconds of
+# the call, 6 CPU threads each. Everything resumes on a warm machine; on a fresh one
+# /tmp/table starts from the finished table (docs/tables/2026-12-24_gpu_default_table_results.tgz,
+# all 62 jobs, whose fingerprints name the bundle's sha256: only a new bundle redoes them).
+# Leaves $OUT/tables.tgz: each folder's scoreboard.json / .md and every result.json.
 # CPU plumbing check (tiny scenes, no DTU, no seeding):
-#   ROOT=/tmp/tr SYNTH_DEVICE=cpu DTU=none SEED=none EXTRA="--scenes 1 --size 64x64 --views 3 --device cpu" \
+#   ROOT=/tmp/tr SYNTH_DEVICE=cpu DTU=none SEED=none ABL_SEED=none EXTRA="--scenes 1 --size 64x64 --views 3 --device cpu" \
 #     OUT=/tmp/tr_out bash training/calls/table_rows.sh 300 runs/abl
 set -u
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 PYTORCH_CUDA_ALLOC_CONF=expandable_segments:True
@@ -26,9 +27,14 @@ mkdir -p $R
 DTU=${DTU:-runs/sbdata}
 sb="python3 -m aramvs.cli.main scoreboard --cache $R/sbcache --synth-device ${SYNTH_DEVICE:-cuda} --no-progress
     --dtu $DTU ${EXTRA:-}"
-seed=${SEED:-docs/tables/2026-12-23_h100_default_table_partial_results.tgz}
+seed=${SEED:-docs/tables/2026-12-24_gpu_default_table_results.tgz}
 if [ ! -d $R/table/runs ] && [ -f "$seed" ]; then
   mkdir -p $R/table && tar xzf "$seed" -C $R/table && echo "table seeded from $seed"
+fi
+# the ablation models' jobs finished on 2026-12-24 (abl_<name>/runs/.../result.json)
+abl_seed=${ABL_SEED:-docs/tables/2026-12-24_gpu_ablation_rows_results.tgz}
+if [ -n "$abl_dir" ] && [ -f "$abl_seed" ] && ! ls -d $R/abl_* > /dev/null 2>&1; then
+  tar xzf "$abl_seed" -C $R && echo "ablation rows seeded from $abl_seed"
 fi
 for fam in objects room weak; do
   ( timeout -s TERM -k 15 $(( end - SECONDS )) $sb --out $R/table --families $fam --render-only \
@@ -38,22 +44,24 @@ wait
 tail -qn 1 $R/render_*.log
 left=$(( end - SECONDS ))
 echo "scoreboards: $left s"
-( OMP_NUM_THREADS=3 timeout -s TERM -k 15 $left $sb --out $R/table --checkpoint aramvs/weights/aramvs_synth.pt \
+( OMP_NUM_THREADS=6 timeout -s TERM -k 15 $left $sb --out $R/table --checkpoint aramvs/weights/aramvs_synth.pt \
     >> $R/table.log 2>&1; echo "table rc $? at $SECONDS s" >> $R/table.log ) &
 dirs="table"
 if [ -n "$abl_dir" ]; then
   for pt in "$abl_dir"/ablate_*.pt; do
-    name=$(basename "$pt" .pt); name=${name#ablate_}
-    dirs="$dirs abl_$name"
-    # a job that runs out of GPU memory beside the others is tried again (finished jobs are kept)
-    ( for try in 1 2 3; do
+    name=$(basename "$pt" .pt); dirs="$dirs abl_${name#ablate_}"
+  done
+  # a job that runs out of GPU memory beside the table is tried again (finished jobs are kept)
+  ( for pt in "$abl_dir"/ablate_*.pt; do
+      name=$(basename "$pt" .pt); name=${name#ablate_}
+      for try in 1 2 3; do
         [ $(( end - SECONDS )) -gt 30 ] || break
-        OMP_NUM_THREADS=3 timeout -s TERM -k 15 $(( end - SECONDS )) $sb --out $R/abl_$name --checkpoint "$pt" \
+        OMP_NUM_THREADS=6 timeout -s TERM -k 15 $(( end - SECONDS )) $sb --out $R/abl_$name --checkpoint "$pt" \
           --methods network >> $R/abl_$name.log 2>&1
         rc=$?; echo "abl_$name rc $rc at $SECONDS s (try $try)" >> $R/abl_$name.log
         [ $rc -eq 1 ] || break
-      done ) &
-  done
+      done
+    done ) &
 fi
 wait
 cd $R
