@@ -3,9 +3,9 @@
 Every valid pixel of every reference view is put in a stratum by
 
 - **visibility**: how many of the sources the inference used (pair.txt's first
-  ``--num-src``) see the pixel's true surface point: it projects inside the source image
-  and the source's true depth there agrees within ``--vis-tol`` (relative), i.e. it is not
-  occluded;
+  ``--num-src``) see the pixel's true surface point: it projects inside the source image,
+  in front of the camera and not more than ``--vis-tol`` (relative) behind the source's true
+  surface there (:func:`aramvs.synth.views.visible_in`, the synthetic world's own test);
 - **texture**: the standard deviation of the grey reference image in a ``--window`` box
   around the pixel (images in [0, 1]);
 - **depth edge**: within ``--edge-px`` pixels of a true depth discontinuity (neighbours
@@ -46,31 +46,24 @@ def _box_std(grey: np.ndarray, window: int) -> np.ndarray:
 
 
 def visibility_count(gt_ref: np.ndarray, cam_ref, srcs: list[tuple[np.ndarray, object]], tol: float) -> np.ndarray:
-    """[H, W] number of sources that see each reference pixel's true point (not occluded)."""
+    """[H, W] number of sources that see each reference pixel's true point.
+
+    The point is the pixel's true depth back-projected (:func:`aramvs.geometry.backproject`);
+    a source sees it by the synthetic world's own test (:func:`aramvs.synth.views.visible_in`:
+    inside the image, in front of the camera, not behind the source's true surface).
+    """
+    import torch
+
+    from aramvs.geometry import backproject
+    from aramvs.synth.views import visible_in
+
     h, w = gt_ref.shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    z = gt_ref.astype(np.float64)
-    pix = np.stack([xs * z, ys * z, z], 0).reshape(3, -1)  # pixel centres on integers (aramvs.geometry)
-    cam_pts = np.linalg.inv(cam_ref.K) @ pix
-    E_inv = np.linalg.inv(cam_ref.E)
-    world = E_inv[:3, :3] @ cam_pts + E_inv[:3, 3:4]
+    d = np.where(np.isfinite(gt_ref) & (gt_ref > 0), gt_ref, 1.0).astype(np.float64)  # invalid: masked by the caller
+    pts = backproject(torch.from_numpy(d), torch.from_numpy(cam_ref.K), torch.from_numpy(cam_ref.E))
+    pts = pts.reshape(-1, 3).numpy()
     count = np.zeros(h * w, np.int32)
     for gt_src, cam in srcs:
-        pc = cam.E[:3, :3] @ world + cam.E[:3, 3:4]
-        zs = pc[2]
-        uv = cam.K @ pc
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = uv[0] / zs
-            v = uv[1] / zs
-        hs, ws = gt_src.shape
-        ui = np.rint(u)
-        vi = np.rint(v)
-        inside = (zs > 0) & (ui >= 0) & (ui < ws) & (vi >= 0) & (vi < hs)
-        ok = np.zeros(h * w, bool)
-        idx = np.nonzero(inside)[0]
-        d_src = gt_src[vi[idx].astype(int), ui[idx].astype(int)].astype(np.float64)
-        ok[idx] = np.isfinite(d_src) & (d_src > 0) & (np.abs(d_src - zs[idx]) <= tol * zs[idx])
-        count += ok
+        count += visible_in(pts, cam.K, cam.E, gt_src, tolerance=tol)
     return count.reshape(h, w)
 
 
