@@ -75,6 +75,19 @@ def _fmt(v, factor: float = 1.0, digits: int = 3) -> str:
     return f"{v * factor:.{digits}f}"
 
 
+def _synthetic_lines(rows) -> list[str]:
+    """The synthetic table's body: a line per method x split row."""
+    return [f"| {r['method']} | {r['split']} | {r['scenes']} | " + " | ".join(_fmt(r.get(k), f, d) for k, _, f, d in COLUMNS)
+            + " |" for r in rows]
+
+
+def _dtu_lines(dtu: dict) -> list[str]:
+    """The DTU mask-score table: header and a line per method."""
+    return ["| method | views | points | coverage % | precision % | hull % |", "|---|---|---|---|---|---|"] + [
+        f"| {m} | {s['views']} | {s['points']} | {_fmt(s['coverage'], 100, 1)} | "
+        f"{_fmt(s['precision'], 100, 1)} | {_fmt(s['hull_share'], 100, 1)} |" for m, s in dtu.items()]
+
+
 def markdown_table(doc: dict) -> str:
     """The page: synthetic test split, DTU mask scores, and the paper's DTU numbers beside."""
     cfg = doc["config"]
@@ -96,9 +109,7 @@ def markdown_table(doc: dict) -> str:
     if jobs and jobs["done"] < jobs["total"]:
         lines[-2:-2] = [f"**Partial: {jobs['done']} of {jobs['total']} scene x method jobs done** "
                         "(a rerun with the same --out resumes).", ""]
-    for r in doc["rows"]:
-        cells = [_fmt(r.get(k), f, d) for k, _, f, d in COLUMNS]
-        lines.append(f"| {r['method']} | {r['split']} | {r['scenes']} | " + " | ".join(cells) + " |")
+    lines += _synthetic_lines(doc["rows"])
     lines += ["", "## Real DTU scan 24 (640x512, object-mask scores)", ""]
     if doc["dtu"]:
         lines += ["Coverage: object-mask pixels that keep a depth after fusion; precision: kept pixels inside "
@@ -106,10 +117,7 @@ def markdown_table(doc: dict) -> str:
                   "The masks are read by the scorer only. "
                   + (f"Reference views: {', '.join(map(str, cfg['dtu_views']))} only (of the scan's 49)."
                      if cfg.get("dtu_views") else "All 49 views."), "",
-                  "| method | views | points | coverage % | precision % | hull % |", "|---|---|---|---|---|---|"]
-        for m, s in doc["dtu"].items():
-            lines.append(f"| {m} | {s['views']} | {s['points']} | {_fmt(s['coverage'], 100, 1)} | "
-                         f"{_fmt(s['precision'], 100, 1)} | {_fmt(s['hull_share'], 100, 1)} |")
+                  *_dtu_lines(doc["dtu"])]
     else:
         lines.append("Not measured (no DTU scene / masks folder given).")
     trows = timing_rows(doc.get("seconds") or {})
@@ -165,16 +173,10 @@ def merged_markdown(merged: dict, title: str = "Evaluation table, several models
              f"Synthetic rows: the {len(merged['common'])} scene(s) every row finished "
              f"(scenes done per row: {', '.join(f'{n} {k}' for n, k in merged['done'].items())}).", "",
              "| method | split | scenes | " + " | ".join(c[1] for c in COLUMNS) + " |",
-             "|---|---|---|" + "---|" * len(COLUMNS)]
-    for r in merged["rows"]:
-        cells = [_fmt(r.get(k), f, d) for k, _, f, d in COLUMNS]
-        lines.append(f"| {r['method']} | {r['split']} | {r['scenes']} | " + " | ".join(cells) + " |")
+             "|---|---|---|" + "---|" * len(COLUMNS), *_synthetic_lines(merged["rows"])]
     lines += ["", "## Real DTU scan 24 (640x512, object-mask scores)", ""]
     if merged["dtu"]:
-        lines += ["| method | views | points | coverage % | precision % | hull % |", "|---|---|---|---|---|---|"]
-        for m, s in merged["dtu"].items():
-            lines.append(f"| {m} | {s['views']} | {s['points']} | {_fmt(s['coverage'], 100, 1)} | "
-                         f"{_fmt(s['precision'], 100, 1)} | {_fmt(s['hull_share'], 100, 1)} |")
+        lines += _dtu_lines(merged["dtu"])
     else:
         lines.append("Not measured by any of the merged scoreboards.")
     return "\n".join(lines) + "\n"
