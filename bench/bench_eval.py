@@ -7,7 +7,8 @@
   (``aramvs.eval._grid.nn_distances``): the look-ups for all queries at once (the code
   before 2026-12-24) against chunks of ``QUERY_CHUNK`` queries.
 
-Needs no Warp. Prints a table naming the device; ``--json`` writes it.
+Needs no Warp. Prints a table naming the device; ``--json`` writes it. Peak memory: the
+device allocator's peak above what was allocated before each row (``PeakMemory``; CUDA only).
 
     python -m bench.bench_eval [--device cuda] [--hull-points 9000000] [--numpy-points 1000000]
         [--nn-points 8000000] [--json out.json]
@@ -16,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import sys
 import time
 
 import numpy as np
 import torch
+
+from aramvs.bench.harness import PeakMemory, device_name, sync
 
 
 def _ring(n_views: int, h: int, w: int, seed: int = 0):
@@ -41,17 +43,10 @@ def _ring(n_views: int, h: int, w: int, seed: int = 0):
     return Ks, Es, masks
 
 
-def _peak_mib(device: torch.device) -> float | None:
-    if device.type == "cuda":
-        return torch.cuda.max_memory_allocated(device) / 2 ** 20
-    return None
-
-
-def _reset(device: torch.device):
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-        torch.cuda.empty_cache()
-        torch.cuda.reset_peak_memory_stats(device)
+def _peak(device: torch.device, mem) -> float | None:
+    """Device peak (MiB above what was allocated before) on CUDA; None on the CPU, where one
+    process's peak RSS never falls and so cannot compare the rows of one run."""
+    return mem.mb if device.type == "cuda" else None
 
 
 def bench_hull(device: torch.device, n_points: int, n_numpy: int) -> list[dict]:
@@ -67,13 +62,13 @@ def bench_hull(device: torch.device, n_points: int, n_numpy: int) -> list[dict]:
     rows.append({"what": f"visual hull, {len(sub):,} points x 49 views 640x512", "path": "numpy",
                  "s": time.perf_counter() - t, "peak_mib": None, "inside": int(ins_np.sum())})
     for n in (n_numpy, n_points):
-        _reset(device)
-        t = time.perf_counter()
-        ins, _ = visual_hull_inside(pts[:n], Ks, Es, masks, device=device)
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
+        with PeakMemory(device) as mem:
+            t = time.perf_counter()
+            ins, _ = visual_hull_inside(pts[:n], Ks, Es, masks, device=device)
+            sync(device)
+            s = time.perf_counter() - t
         rows.append({"what": f"visual hull, {n:,} points x 49 views 640x512", "path": f"torch {device}",
-                     "s": time.perf_counter() - t, "peak_mib": _peak_mib(device), "inside": int(ins.sum())})
+                     "s": s, "peak_mib": _peak(device, mem), "inside": int(ins.sum())})
     return rows
 
 
@@ -90,18 +85,18 @@ def bench_nn(device: torch.device, n: int) -> list[dict]:
     q, r = cloud(), cloud()
     rows = []
     for label, chunk in (("all queries at once (before)", 1 << 40), (f"chunks of {_grid.QUERY_CHUNK:,}", _grid.QUERY_CHUNK)):
-        _reset(device)
-        t = time.perf_counter()
-        try:
-            d = _grid.nn_distances(q, r, bound=0.05, query_chunk=chunk)
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
-            mean = float(d[torch.isfinite(d)].mean())
-            err = None
-        except torch.OutOfMemoryError as e:  # the point of the comparison on a small card
-            mean, err = None, str(e).split(".")[0]
-        rows.append({"what": f"nn distances, {n:,} x {n:,} points", "path": label, "s": time.perf_counter() - t,
-                     "peak_mib": _peak_mib(device), "mean_distance": mean, "error": err})
+        with PeakMemory(device) as mem:
+            t = time.perf_counter()
+            try:
+                d = _grid.nn_distances(q, r, bound=0.05, query_chunk=chunk)
+                sync(device)
+                mean = float(d[torch.isfinite(d)].mean())
+                err = None
+            except torch.OutOfMemoryError as e:  # the point of the comparison on a small card
+                mean, err = None, str(e).split(".")[0]
+            s = time.perf_counter() - t
+        rows.append({"what": f"nn distances, {n:,} x {n:,} points", "path": label, "s": s,
+                     "peak_mib": _peak(device, mem), "mean_distance": mean, "error": err})
     return rows
 
 
@@ -114,11 +109,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     dev = torch.device(a.device)
-    name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else platform.processor() or platform.machine()
+    name = device_name(dev)
     rows = bench_hull(dev, a.hull_points, a.numpy_points) + bench_nn(dev, a.nn_points)
     print(f"device: {name} ({dev}); torch {torch.__version__}; "
           f"host max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
-    print("| what | path | s | peak MiB (device) | check |")
+    print("| what | path | s | peak MiB (device, above the inputs) | check |")
     print("|---|---|---|---|---|")
     for r in rows:
         check = r.get("inside", r.get("mean_distance"))
