@@ -88,19 +88,18 @@ def depth_edges(gt: np.ndarray, rel: float, radius: int) -> np.ndarray:
     return cv2.dilate(jump.astype(np.uint8), k) > 0
 
 
-def _view_strata(scene, vid: int, pred: np.ndarray, num_src: int, tol: float, window: int,
+def _view_strata(scene, depths: dict, vid: int, pred: np.ndarray, num_src: int, tol: float, window: int,
                  edge_rel: float, edge_px: int):
-    from aramvs.data.images import read_depth, read_image
+    from aramvs.data.images import read_image
     from aramvs.eval.depth import percentile_interval
 
     v = scene.views[vid]
-    gt = read_depth(v.depth)
-    valid = np.isfinite(gt) & (gt > 0)
+    gt = depths[vid]
+    valid = gt > 0  # read_depth: invalid pixels are 0
     unit = float(percentile_interval(gt, mask=valid)[0])
     if not np.isfinite(unit):
         return None
-    srcs = [(read_depth(scene.views[s].depth), scene.views[s].camera)
-            for s in scene.sources(vid, num_src, allow_fewer=True)]
+    srcs = [(depths[s], scene.views[s].camera) for s in scene.sources(vid, num_src, allow_fewer=True)]
     vis = visibility_count(gt, v.camera, srcs, tol)
     img = read_image(v.image).astype(np.float32)
     grey = img.mean(-1) if img.ndim == 3 else img
@@ -114,6 +113,7 @@ def _view_strata(scene, vid: int, pred: np.ndarray, num_src: int, tol: float, wi
 
 def diagnose(runs_dir: Path, *, num_src: int = 4, tol: float = 0.01, window: int = 7, edge_rel: float = 0.05,
              edge_px: int = 2) -> dict:
+    from aramvs.data.images import read_depth
     from aramvs.data.pfm import read_pfm
     from aramvs.data.scene import Scene
 
@@ -126,12 +126,14 @@ def diagnose(runs_dir: Path, *, num_src: int = 4, tol: float = 0.01, window: int
         family = job.name.split("_s")[0]
         cfg = json.loads((job / "depth" / "infer_config.json").read_text())
         scene = Scene.load(cfg["scene"])
+        # each view's true depth, read once: a view is the reference once and a source of several
+        depths = {vid: read_depth(v.depth) for vid, v in scene.views.items() if v.depth is not None}
         c = counts.setdefault(family, np.zeros((2, len(VIS_BINS), len(TEX_NAMES), 2), np.int64))
         for f in sorted((job / "depth" / "depth_est").glob("*.pfm")):
             vid = int(f.stem)
             if scene.views[vid].depth is None:
                 continue
-            out = _view_strata(scene, vid, read_pfm(f), num_src, tol, window, edge_rel, edge_px)
+            out = _view_strata(scene, depths, vid, read_pfm(f), num_src, tol, window, edge_rel, edge_px)
             if out is None:
                 continue
             valid, bad, vis_bin, tex_bin, edge = out
