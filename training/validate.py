@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     ap.add_argument("--num-src", type=int, default=4)
     ap.add_argument("--families", default="objects,room,outdoor,weak")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--device", default="cpu",
+                    help="where the items are rendered and scored (default cpu; cuda: float32, TF32 off)")
     ap.add_argument("--adia", choices=("zscore", "linear", "off"), default=None,
                     help="score with this ADIA mode instead of the checkpoint's (the ablation at inference)")
     ap.add_argument("--no-adrp", action="store_true",
@@ -45,7 +47,8 @@ def main(argv=None) -> int:
     w, h = (int(x) for x in args.size.split("x"))
     cfg = TrainConfig(data=(), out_dir="unused", synth=tuple(args.families.split(",")), synth_size=(w, h), synth_views=args.views,
                       num_src=args.num_src, val_scenes=args.scenes, val_refs=args.refs)
-    val = Validator(cfg, torch.device("cpu"), amp=False)
+    device = torch.device(args.device)
+    val = Validator(cfg, device, amp=False)
     for path in args.checkpoints:
         ck = load_checkpoint(path)
         mc = ModelConfig.from_dict(ck["model_config"])
@@ -53,6 +56,7 @@ def main(argv=None) -> int:
             mc = dataclasses.replace(mc, adia_mode=args.adia or mc.adia_mode, adrp=mc.adrp and not args.no_adrp)
         model = ARAIMVSNet(mc, backend=args.backend)
         load_weights(model, ck["model"], path)
+        model.to(device)
         res = val.run(model)
         a = res["all"]
         fams = "  ".join(f"{k} {v['e1'] * 100:.2f}" for k, v in res.items() if k != "all")
