@@ -32,7 +32,7 @@ if [ ! -d $R/table/runs ] && [ -f "$seed" ]; then
   mkdir -p $R/table && tar xzf "$seed" -C $R/table && echo "table seeded from $seed"
 fi
 # the ablation models' jobs finished on 2026-12-24 (abl_<name>/runs/.../result.json)
-abl_seed=${ABL_SEED:-docs/tables/2026-12-24_gpu_ablation_rows_results.tgz}
+abl_seed=${ABL_SEED:-docs/tables/2026-12-24_ablation_rows_results.tgz}
 if [ -n "$abl_dir" ] && [ -f "$abl_seed" ] && ! ls -d $R/abl_* > /dev/null 2>&1; then
   tar xzf "$abl_seed" -C $R && echo "ablation rows seeded from $abl_seed"
 fi
