@@ -1,6 +1,6 @@
 """The training chain's progress on one footing: a Markdown table and a PNG curve.
 
-    python training/plot_progress.py docs/tables/validation_progress.json --png docs/images/progress.png
+    python training/plot_progress.py docs/tables/validation_progress.json --png docs/images/training_progress.png
 
 The input lists the models of the chain (each ``--init`` from the one before), every one
 scored by the same commands on the CPU (the file's "about" says which). The curve puts
@@ -38,16 +38,22 @@ def load_progress(path: Path) -> list[dict]:
     return models
 
 
+def _cells(m: dict, prev: dict | None, key: str, digits: int) -> tuple[str, str]:
+    """A model's score under ``key`` and its change from the model before ("-" where unknown)."""
+    v = m[key]
+    value = "-" if v is None else f"{v:.{digits}f}"
+    if v is None or prev is None or prev[key] is None:
+        return value, "-"
+    return value, f"{v - prev[key]:+.{digits}f}"
+
+
 def progress_table(models: list[dict]) -> str:
     """Markdown: model, GPU steps, validation and test e1, and the change from the model before."""
     lines = ["| model | GPU steps | val e1 % | change | test e1 % | change |", "|---|---|---|---|---|---|"]
     prev = None
     for m in models:
-        dv = "-" if prev is None or prev["val"] is None or m["val"] is None else f"{m['val'] - prev['val']:+.2f}"
-        dt = "-" if prev is None or prev["test"] is None or m["test"] is None else f"{m['test'] - prev['test']:+.1f}"
-        val = "-" if m["val"] is None else f"{m['val']:.2f}"
-        test = "-" if m["test"] is None else f"{m['test']:.1f}"
-        lines.append(f"| {m['model']} | {m['gpu_steps']} | {val} | {dv} | {test} | {dt} |")
+        cells = (*_cells(m, prev, "val", 2), *_cells(m, prev, "test", 1))
+        lines.append(f"| {m['model']} | {m['gpu_steps']} | " + " | ".join(cells) + " |")
         prev = m
     return "\n".join(lines) + "\n"
 

@@ -26,7 +26,7 @@ def _fmt(v: float) -> str:
     if v == 0:
         return "0"
     a = abs(v)
-    if v == int(v) and a < 1e6:  # whole numbers (steps, counts) as they are, not 5e+03
+    if float(v).is_integer() and a < 1e6:  # whole numbers (steps, counts) as they are, not 5e+03
         return str(int(v))
     if a >= 1e4 or a < 1e-2:
         return f"{v:.1e}"

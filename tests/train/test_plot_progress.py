@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -52,7 +53,7 @@ class TestProgress:
     def test_errors(self, tool, tmp_path, doc, message):
         p = tmp_path / "bad.json"
         p.write_text(json.dumps(doc), encoding="utf-8")
-        with pytest.raises(SystemExit, match=message.replace("[", r"\[").replace("]", r"\]")):
+        with pytest.raises(SystemExit, match=re.escape(message)):
             tool.load_progress(p)
 
     def test_unreadable(self, tool, tmp_path):
