@@ -2,7 +2,17 @@
 
 * Warp is initialised once, quietly, on first use.
 * Tensors cross as zero-copy views (``wp.from_torch`` on a detached, contiguous tensor: a
-  view of a tensor that requires grad would otherwise create ``.grad`` as a side effect).
+  view of a tensor that requires grad would otherwise create ``.grad`` as a side effect), as
+  Warp's low-level array descriptors (``return_ctype=True``), not ``wp.array`` objects.
+* Every kernel launched here has its concrete overloads declared per tensor dtype
+  (:func:`declare`) when its module is imported; :func:`launch` picks the one of ``like``'s
+  dtype. Warp then neither infers a generic kernel's signature from the arguments nor builds
+  ``wp.array`` objects at each call: on the 2-core CPU one launch of a small kernel with
+  seven arrays cost 190 us with a generic kernel and ``wp.array`` views, 66 us this way
+  (bench/RESULTS.md, "launch overhead"), and the small ops' backward passes are mostly that.
+  A descriptor holds no reference to its tensor: the caller keeps the tensor alive until
+  the launch is enqueued (on CUDA the launch goes on torch's stream, whose allocator keeps
+  freed memory from other streams' use).
 * CUDA launches go on torch's current stream so that torch and Warp work never race.
 * Warp's CPU backend runs a launch on one thread; :func:`run_tiles` runs independent tiles
   of one job from a small thread pool (ctypes releases the GIL during a launch), so both
@@ -25,6 +35,8 @@ _lock = threading.Lock()
 _load_lock = threading.Lock()
 _loaded: set[tuple[int, str]] = set()
 _wp = None
+_overloads: dict[tuple[int, torch.dtype], object] = {}
+_streams: dict[tuple[int, int], object] = {}
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
 
@@ -102,7 +114,31 @@ def wp_device_name(device: torch.device) -> str:
 
 def wp_dtype(dtype: torch.dtype):
     wp = warp()
-    return {torch.float32: wp.float32, torch.float64: wp.float64}[dtype]
+    return {torch.float32: wp.float32, torch.float64: wp.float64, torch.bfloat16: wp.bfloat16,
+            torch.float16: wp.float16}[dtype]
+
+
+def torch_dtype(dtype) -> torch.dtype:
+    """The torch dtype of a Warp scalar type (float16, bfloat16, float32, float64)."""
+    wp = warp()
+    return {wp.float32: torch.float32, wp.float64: torch.float64, wp.bfloat16: torch.bfloat16,
+            wp.float16: torch.float16}[dtype]
+
+
+def declare(kernel, dtype, arg_types: dict):
+    """Declare ``kernel``'s concrete overload with ``arg_types`` (``wp.overload``) as the one
+    :func:`launch` uses when its ``like`` tensor has the Warp scalar type ``dtype``."""
+    ovl = warp().overload(kernel, arg_types)
+    _overloads[(id(kernel), torch_dtype(dtype))] = ovl
+    return ovl
+
+
+def overload(kernel, dtype: torch.dtype):
+    """The overload of ``kernel`` declared for tensors of ``dtype`` (:func:`declare`)."""
+    ovl = _overloads.get((id(kernel), dtype))
+    if ovl is None:
+        raise TypeError(f"kernel {kernel.key} has no overload for {dtype} tensors")
+    return ovl
 
 
 def scalar(value: float, dtype: torch.dtype):
@@ -110,24 +146,33 @@ def scalar(value: float, dtype: torch.dtype):
     return wp_dtype(dtype)(value)
 
 
-def view(t: torch.Tensor | None, shape: Sequence[int] | None = None):
-    """Zero-copy Warp view of a contiguous tensor (optionally reshaped, <= 4 dims)."""
+def view(t: torch.Tensor | None, shape: Sequence[int] | None = None, dtype=None, strided: bool = False):
+    """Zero-copy Warp array descriptor of a contiguous tensor (optionally reshaped, <= 4
+    dims; ``dtype``: a Warp element type such as a vector, else the tensor's own;
+    ``strided``: any strides allowed, for a kernel that writes a permuted layout), for
+    :func:`launch`. It does not keep ``t`` alive."""
     if t is None:
         return None
     wp = warp()
     t = t.detach()
-    if not t.is_contiguous():
+    if not (strided or t.is_contiguous()):
         raise ValueError("internal: Warp views need contiguous tensors")
     if shape is not None:
         t = t.reshape(*shape)
-    return wp.from_torch(t, requires_grad=False)
+    return wp.from_torch(t, dtype=dtype, requires_grad=False, return_ctype=True)
 
 
 def stream(t: torch.Tensor):
-    """Warp stream wrapping torch's current stream on ``t``'s CUDA device (None on CPU)."""
+    """Warp stream wrapping torch's current stream on ``t``'s CUDA device (None on CPU);
+    one Warp object per torch stream, made on first use."""
     if t.device.type != "cuda":
         return None
-    return warp().stream_from_torch(torch.cuda.current_stream(t.device))
+    ts = torch.cuda.current_stream(t.device)
+    key = (ts.device_index, ts.cuda_stream)
+    ws = _streams.get(key)
+    if ws is None:
+        ws = _streams.setdefault(key, warp().stream_from_torch(ts))
+    return ws
 
 
 def preload(kernel, device: str) -> None:
@@ -146,23 +191,15 @@ def preload(kernel, device: str) -> None:
             _loaded.add(key)
 
 
-def launch(kernel, dim, inputs, like: torch.Tensor, outputs=(), adjoint=False, adj_inputs=None, adj_outputs=None):
-    """Launch ``kernel`` on ``like``'s device, on torch's current stream there (its module
-    loaded first by :func:`preload`)."""
+def launch(kernel, dim, inputs, like: torch.Tensor, outputs=()):
+    """Launch ``kernel``'s overload for ``like``'s dtype (:func:`declare`) on ``like``'s
+    device, on torch's current stream there (its module loaded first by :func:`preload`).
+    Arrays are :func:`view` descriptors."""
     wp = warp()
-    preload(kernel, wp_device(like))
-    kwargs = {}
-    if adjoint:
-        kwargs = dict(adjoint=True, adj_inputs=adj_inputs, adj_outputs=adj_outputs)
-    wp.launch(
-        kernel,
-        dim=dim,
-        inputs=list(inputs),
-        outputs=list(outputs),
-        device=wp_device(like),
-        stream=stream(like),
-        **kwargs,
-    )
+    device = wp_device(like)
+    preload(kernel, device)
+    wp.launch(overload(kernel, like.dtype), dim=dim, inputs=list(inputs), outputs=list(outputs), device=device,
+              stream=stream(like))
 
 
 def cpu_threads() -> int:

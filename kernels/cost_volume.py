@@ -30,7 +30,7 @@ from typing import Any
 
 import warp as wp
 
-from . import constants
+from . import _launch, constants
 
 MIN_SOURCE_DEPTH = wp.constant(constants.MIN_SOURCE_DEPTH)
 
@@ -247,9 +247,9 @@ def _declare_overloads() -> None:
         v4 = wp.array4d(dtype=wp.types.vector(4, dt))
         a4 = wp.array4d(dtype=dt)
         a2 = wp.array2d(dtype=dt)
-        wp.overload(cost_volume_fwd, {"ref": v4, "src": v4, "rel": a2, "depth": a4, "out": a4})
-        wp.overload(
-            cost_volume_bwd,
+        _launch.declare(cost_volume_fwd, dt, {"ref": v4, "src": v4, "rel": a2, "depth": a4, "out": a4})
+        _launch.declare(
+            cost_volume_bwd, dt,
             {"ref": v4, "src": v4, "rel": a2, "depth": a4, "grad_out": a4,
              "grad_ref": v4, "grad_src": v4, "grad_depth": a4},
         )

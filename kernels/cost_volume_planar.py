@@ -38,6 +38,8 @@ from typing import Any
 
 import warp as wp
 
+from . import _launch
+
 from aramvs.runtime import runtime
 
 from .cost_volume import _clamp0, _inside, _project
@@ -261,10 +263,8 @@ def _declare_overloads() -> None:
         a1 = wp.array(dtype=dt)
         a4 = wp.array4d(dtype=dt)
         a2 = wp.array2d(dtype=dt)
-        wp.overload(cost_volume_fwd_planar, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "out": a1})
-        wp.overload(
-            cost_volume_bwd_planar,
-            {"ref": a1, "src": a1, "rel": a2, "depth": a4, "grad_out": a1,
+        _launch.declare(cost_volume_fwd_planar, dt, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "out": a1})
+        _launch.declare(cost_volume_bwd_planar, dt, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "grad_out": a1,
              "grad_ref": a1, "grad_src": a1, "grad_depth": a4},
         )
 

@@ -44,7 +44,7 @@ from typing import Any
 
 import warp as wp
 
-from . import constants
+from . import _launch, constants
 
 # Fusion is not differentiable: no adjoint code (smaller, faster-compiling module).
 wp.set_module_options({"enable_backward": False})
@@ -240,8 +240,8 @@ def fusion_consistency(
 def _declare_overloads() -> None:
     for dt in (wp.float32, wp.float64):
         a3 = wp.array3d(dtype=dt)
-        wp.overload(
-            fusion_consistency,
+        _launch.declare(
+            fusion_consistency, dt,
             {"depth": a3, "conf": a3, "K": a3, "Kinv": a3, "rel": a3, "rel_inv": a3,
              "cam_to_world": a3, "conf_thr": dt, "reproj_thr": dt, "rel_thr": dt,
              "dist_base": dt, "rel_base": dt, "points": wp.array4d(dtype=dt)},

@@ -41,6 +41,8 @@ from typing import Any
 
 import warp as wp
 
+from . import _launch
+
 
 @wp.func
 def _adia_setup(L: Any, sig: Any, sigma_floor: Any, D: int):
@@ -361,14 +363,14 @@ def _declare_overloads() -> None:
     for dt in (wp.float32, wp.float64):
         a2 = wp.array2d(dtype=dt)
         a3 = wp.array3d(dtype=dt)
-        wp.overload(adia_fwd, {"depth": a2, "sigma": a2, "sigma_floor": dt, "out": a3})
-        wp.overload(adia_bwd, {"depth": a2, "sigma": a2, "grad_out": a3, "sigma_floor": dt,
-                               "grad_depth": a2, "grad_sigma": a2})
-        wp.overload(regression_fwd, {"prob": a3, "hyp": a3, "sigma_scale": dt, "var_floor": dt,
-                                     "depth": a2, "sigma": a2, "conf": a2})
-        wp.overload(regression_bwd, {"prob": a3, "hyp": a3, "depth": a2, "grad_depth": a2,
-                                     "grad_sigma": a2, "sigma_scale": dt, "var_floor": dt,
-                                     "grad_prob": a3, "grad_hyp": a3})
+        _launch.declare(adia_fwd, dt, {"depth": a2, "sigma": a2, "sigma_floor": dt, "out": a3})
+        _launch.declare(adia_bwd, dt, {"depth": a2, "sigma": a2, "grad_out": a3, "sigma_floor": dt,
+                                       "grad_depth": a2, "grad_sigma": a2})
+        _launch.declare(regression_fwd, dt, {"prob": a3, "hyp": a3, "sigma_scale": dt, "var_floor": dt,
+                                             "depth": a2, "sigma": a2, "conf": a2})
+        _launch.declare(regression_bwd, dt, {"prob": a3, "hyp": a3, "depth": a2, "grad_depth": a2,
+                                             "grad_sigma": a2, "sigma_scale": dt, "var_floor": dt,
+                                             "grad_prob": a3, "grad_hyp": a3})
 
 
 _declare_overloads()

@@ -66,6 +66,19 @@ def direct_call(*tensors: torch.Tensor) -> bool:
     2-core CPU and ~4.5 s on the H100 machine (bench/RESULTS.md, "Warp on the GPU"), paid by
     every ``aramvs infer`` / ``fuse`` run. Training and compiled graphs keep the op.
     """
-    if torch.compiler.is_compiling():
+    if torch.compiler.is_compiling() or not plain(*tensors):
         return False
     return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
+
+
+def plain(*tensors: torch.Tensor) -> bool:
+    """True where every tensor is a plain ``torch.Tensor`` (not a fake or other subclass
+    tensor, which only the registered custom op, with its fake registration, can take)."""
+    return all(type(t) is torch.Tensor for t in tensors)
+
+
+def direct_backward(*tensors: torch.Tensor) -> bool:
+    """True where an autograd formula may call a Warp op's backward implementation directly
+    instead of its registered ``*_backward`` custom op: plain tensors, no torch.compile
+    tracing. Same function, without the custom-op dispatcher's ~0.1 ms a call."""
+    return not torch.compiler.is_compiling() and plain(*tensors)

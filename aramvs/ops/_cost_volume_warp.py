@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 
 from aramvs.kernels.constants import CHANNEL_BLOCK
-from aramvs.ops._backend import direct_call
+from aramvs.ops._backend import direct_backward, direct_call
 from aramvs.runtime import runtime
 
 # Kernel layout per device type, from bench/RESULTS.md; the runtime configuration's cv_layout
@@ -69,9 +69,8 @@ def _vec4_view(t: torch.Tensor, shape4):
     """Warp view of a channels-last padded tensor as a 4d array of vec4 blocks."""
     from aramvs.kernels import _launch
 
-    wp = _launch.warp()
-    vec = wp.types.vector(CHANNEL_BLOCK, _launch.wp_dtype(t.dtype))
-    return wp.from_torch(t.detach().reshape(*shape4, CHANNEL_BLOCK), dtype=vec, requires_grad=False)
+    vec = _launch.warp().types.vector(CHANNEL_BLOCK, _launch.wp_dtype(t.dtype))
+    return _launch.view(t, (*shape4, CHANNEL_BLOCK), dtype=vec)
 
 
 def _forward_vec4(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
@@ -89,7 +88,7 @@ def _forward_vec4(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     a_rel = _launch.view(rel)
     a_dep = _launch.view(depth)
     if direct:
-        a_out = _launch.warp().from_torch(out.detach().view(C, D, H, W), requires_grad=False)
+        a_out = _launch.view(out.view(C, D, H, W), strided=True)
     else:
         a_out = _launch.view(out, (B * C, D, H, W))
 
@@ -221,13 +220,17 @@ def _(ref_feat, src_feats, rel, depth, layout, channels_last=False):
     return _empty_volume(ref_feat, depth.shape[1], channels_last)
 
 
+def _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout):
+    fn = _backward_planar if layout == "planar" else _backward_vec4
+    return fn(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+
+
 @torch.library.custom_op("aramvs::cost_volume_backward", mutates_args=())
 def _cost_volume_backward_op(
     grad: torch.Tensor, ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor,
     depth: torch.Tensor, want_ref: bool, want_src: bool, want_depth: bool, layout: str,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    fn = _backward_planar if layout == "planar" else _backward_vec4
-    return fn(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+    return _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout)
 
 
 @_cost_volume_backward_op.register_fake
@@ -244,8 +247,13 @@ def _setup_context(ctx, inputs, output):
 def _backward(ctx, grad):
     ref_feat, src_feats, rel, depth = ctx.saved_tensors
     want_ref, want_src, _, want_depth = ctx.needs_input_grad[:4]
-    g_ref, g_src, g_dep = torch.ops.aramvs.cost_volume_backward(
-        grad.contiguous(), ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth),
+    grad = grad.contiguous()
+    # outside torch.compile, on plain tensors, the implementation is called directly (no
+    # second custom-op dispatch)
+    direct = direct_backward(grad, ref_feat, src_feats, rel, depth)
+    backward = _cost_volume_backward_impl if direct else torch.ops.aramvs.cost_volume_backward
+    g_ref, g_src, g_dep = backward(
+        grad, ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth),
         ctx.layout,
     )
     # one entry per input the op was called with (channels_last may have been left to its default)

@@ -2,8 +2,11 @@
 
 The Warp paths are registered with torch as the custom ops ``aramvs::adia_hypotheses``,
 ``aramvs::depth_regression`` and their ``*_backward`` ops (``torch.library.custom_op`` with
-fake and autograd registrations, so they trace under torch.compile). Every kernel of
-``kernels/hypotheses.py`` is per pixel; CPU launches are tiled over disjoint pixel ranges.
+fake and autograd registrations, so they trace under torch.compile). Outside torch.compile,
+on plain tensors, the autograd formulas call the backward implementations directly: the
+same functions, without a second trip through the custom-op dispatcher (~0.1 ms a call on
+the 2-core CPU, as much as the launch itself). Every kernel of ``kernels/hypotheses.py`` is
+per pixel; CPU launches are tiled over disjoint pixel ranges.
 Inputs arrive checked and contiguous from :mod:`aramvs.ops.hypotheses`.
 """
 from __future__ import annotations
@@ -11,7 +14,7 @@ from __future__ import annotations
 import torch
 
 from aramvs.ops import _hypotheses_torch as _ref
-from aramvs.ops._backend import direct_call
+from aramvs.ops._backend import direct_backward, direct_call
 
 # Fewer pixels than this per CPU tile are not worth a thread of their own.
 MIN_TILE_PIXELS = 4096
@@ -106,7 +109,9 @@ def _adia_setup_context(ctx, inputs, output):
 
 def _adia_autograd(ctx, grad):
     depth, sigma = ctx.saved_tensors
-    g_dep, g_sig = torch.ops.aramvs.adia_hypotheses_backward(grad.contiguous(), depth, sigma, *ctx.args)
+    direct = direct_backward(grad, depth, sigma)
+    backward = _adia_backward if direct else torch.ops.aramvs.adia_hypotheses_backward
+    g_dep, g_sig = backward(grad.contiguous(), depth, sigma, *ctx.args)
     want_dep, want_sig = ctx.needs_input_grad[:2]
     return g_dep if want_dep else None, g_sig if want_sig else None, None, None, None
 
@@ -187,8 +192,9 @@ def _regression_autograd(ctx, grad_depth, grad_sigma, _grad_conf):
     want_prob, want_hyp = (bool(w) for w in ctx.needs_input_grad[:2])
     grad_depth = torch.zeros_like(depth) if grad_depth is None else grad_depth.contiguous()
     grad_sigma = torch.zeros_like(depth) if grad_sigma is None else grad_sigma.contiguous()
-    g_prob, g_hyp = torch.ops.aramvs.depth_regression_backward(
-        grad_depth, grad_sigma, prob, hyp, depth, ctx.sigma_scale, want_prob, want_hyp)
+    direct = direct_backward(grad_depth, grad_sigma, prob, hyp, depth)
+    backward = _regression_backward if direct else torch.ops.aramvs.depth_regression_backward
+    g_prob, g_hyp = backward(grad_depth, grad_sigma, prob, hyp, depth, ctx.sigma_scale, want_prob, want_hyp)
     return g_prob if want_prob else None, g_hyp if want_hyp else None, None
 
 

@@ -76,3 +76,55 @@ class TestDirectCall:
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
         assert r.returncode == 0, r.stderr[-2000:]
         assert r.stdout.strip().splitlines()[-1] == "no dynamo"
+
+
+class TestDirectBackward:
+    def test_rule(self):
+        from torch._subclasses.fake_tensor import FakeTensorMode
+
+        x = torch.zeros(2)
+        assert _backend.direct_backward(x, x)
+        assert not _backend.direct_backward(x, torch.nn.Parameter(torch.zeros(2)))
+        with FakeTensorMode() as mode:
+            assert not _backend.direct_backward(mode.from_tensor(x))
+
+    @pytest.mark.parametrize("name", ["cost_volume", "adia", "regression"])
+    def test_same_gradients_as_the_registered_backward_op(self, name, monkeypatch):
+        def grads():
+            if name == "cost_volume":
+                inp = make_inputs(CASE, seed=5, requires_grad=True)
+                outs, wrt = (homography_warp_variance(**inp, backend="warp"),), [inp["ref_feat"], inp["src_feats"],
+                                                                                  inp["depth"]]
+            else:
+                inp = cases_hypotheses.make_inputs(name, 2, 8, 9, 13, seed=5)
+                wrt = [t.requires_grad_() for t in inp.values() if torch.is_tensor(t) and t.is_floating_point()]
+                fn = adia_hypotheses if name == "adia" else depth_regression
+                outs = fn(**inp, backend="warp")
+                outs = (outs,) if torch.is_tensor(outs) else outs[:2]
+            cot = [torch.randn(o.shape, generator=torch.Generator().manual_seed(6)) for o in outs]
+            return torch.autograd.grad(outs, wrt, cot)
+
+        module = _cost_volume_warp if name == "cost_volume" else _hypotheses_warp
+        direct = grads()
+        monkeypatch.setattr(module, "direct_backward", lambda *t: False)
+        through_op = grads()
+        for a, b in zip(direct, through_op, strict=True):
+            assert torch.equal(a, b)
+
+
+class TestOverloads:
+    def test_every_launched_kernel_has_both_float_overloads(self):
+        from aramvs.kernels import cost_volume, cost_volume_planar, fusion, hypotheses
+
+        kernels = [cost_volume.cost_volume_fwd, cost_volume.cost_volume_bwd, cost_volume_planar.cost_volume_fwd_planar,
+                   cost_volume_planar.cost_volume_bwd_planar, fusion.fusion_consistency, hypotheses.adia_fwd,
+                   hypotheses.adia_bwd, hypotheses.regression_fwd, hypotheses.regression_bwd]
+        for kernel in kernels:
+            for dt in (torch.float32, torch.float64):
+                assert not _launch.overload(kernel, dt).is_generic, kernel.key
+
+    def test_a_dtype_without_overload_is_a_clear_error(self):
+        from aramvs.kernels import hypotheses
+
+        with pytest.raises(TypeError, match="regression_bwd has no overload for torch.int32"):
+            _launch.overload(hypotheses.regression_bwd, torch.int32)
