@@ -14,7 +14,7 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
 * ``ARAMVS_CV_LAYOUT`` (``cv_layout``): cost-volume kernel layout, ``vec4`` or ``planar``.
   Unset: ``vec4`` on the CPU, ``planar`` on CUDA.
 * ``ARAMVS_CV_CHUNK`` (``cv_chunk``): channels per thread of the planar cost-volume kernel,
-  4, 8 or 16, fixed when the kernels load. Default 8.
+  4, 8, 16 or 32, fixed when the kernels load. Default 8.
 * ``ARAMVS_CPU_THREADS`` (``cpu_threads``): threads of the tiled Warp CPU launches. Unset:
   torch's intra-op thread count at each call.
 * ``ARAMVS_DIST_TIMEOUT_MIN`` (``dist_timeout_min``): timeout of torchrun collectives, in
@@ -47,7 +47,7 @@ BACKENDS = ("auto", "warp", "torch")
 #: Memory layouts of the cost-volume kernel.
 CV_LAYOUTS = ("planar", "vec4")
 #: Channel chunks the planar cost-volume kernel can be built with.
-CV_CHUNKS = (4, 8, 16)
+CV_CHUNKS = (4, 8, 16, 32)
 
 ENV = {
     "backend": "ARAMVS_BACKEND",
@@ -69,7 +69,7 @@ class RuntimeConfig:
         backend: what ``backend="auto"`` means: "auto", "warp" or "torch".
         cv_layout: "vec4" or "planar" for every device, or None (per device type: vec4 on
             the CPU, planar on CUDA; see ``aramvs.ops.cost_volume.DEFAULT_LAYOUT``).
-        cv_chunk: channels per thread of the planar cost-volume kernel (4, 8 or 16). A
+        cv_chunk: channels per thread of the planar cost-volume kernel (4, 8, 16 or 32). A
             compile-time constant of the kernel: it takes effect when the kernels load.
         cpu_threads: threads for tiled Warp CPU launches; None follows
             ``torch.get_num_threads()`` at each call.

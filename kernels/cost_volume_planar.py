@@ -14,8 +14,16 @@ system of a GPU:
   sum of squares) in registers. Nothing but the [B, C, D, H, W] output is written.
 * A tap outside the image reads a clamped (in-image) address, and its value is then
   replaced by zero (``wp.where``), never multiplied by a zero weight: a non-finite feature
-  there cannot leak in as 0 * inf = NaN. The variance is clamped at zero as in the vec4
-  layout (no gradient where the clamp is active).
+  there cannot leak in as 0 * inf = NaN. Where all four taps are inside (almost every
+  sample) that select is skipped. The variance is clamped at zero as in the vec4 layout (no
+  gradient where the clamp is active).
+* Features may be float32, float64, bfloat16 or float16 (the type of ``ref``, ``src`` and
+  ``out``). Cameras, depths and all arithmetic are in the depth's type (float32 for the
+  16-bit features): a bf16 volume under autocast is then the float32 volume rounded once,
+  what autocast's cast before the first 3D convolution made of it, at half the bytes read
+  and written and without that cast.
+* The volume is written, and its gradient read, contiguous or channels-last-3d (``cl``), as
+  the consumer wants it: no copy after the launch.
 * The backward recomputes the samples; the source-feature gradient is scattered with atomics
   (neighbouring threads hit neighbouring addresses, so the atomics of a warp coalesce); the
   depth gradient of each chunk goes to its own plane of a [n_chunks * B, D, H, W] buffer
@@ -27,7 +35,7 @@ load costs one add on a per-tap base offset instead of a 4-index address computa
     src      [B * V, C, H, W]     flat
     rel      [B * V, 12]          rows 0..2 of the 4x4 map ref (u z, v z, z, 1) -> source
     depth    [B, D, H, W]
-    out      [B * C, D, H, W]     flat
+    out      [B, C, D, H, W]      flat, contiguous or channels-last-3d ([B, D, H, W, C] in memory)
     launch   (n * B, D, H, W) for chunks [chunk0, chunk0 + n): CPU launches are tiled over
              chunk ranges from several threads, with disjoint outputs.
 Flat indices are 32-bit: the glue refuses tensors of 2**31 elements or more.
@@ -38,10 +46,9 @@ from typing import Any
 
 import warp as wp
 
-from . import _launch
-
 from aramvs.runtime import runtime
 
+from . import _launch
 from .cost_volume import _clamp0, _inside, _project
 
 # The backward is hand-written (above): no adjoint code (half the build time).
@@ -49,7 +56,7 @@ wp.set_module_options({"enable_backward": False})
 
 # Channels per thread (compile-time: the accumulators are unrolled into registers). 8 is
 # a first choice that has not been swept on a GPU yet: the runtime configuration's cv_chunk
-# (ARAMVS_CV_CHUNK: 4, 8 or 16) selects another when this module loads, for tuning runs
+# (ARAMVS_CV_CHUNK: 4, 8, 16 or 32) selects another when this module loads, for tuning runs
 # (bench/gpu_session.sh with CHUNKS="4 16").
 CHUNK = runtime().cv_chunk
 
@@ -59,8 +66,9 @@ def _taps(sx: Any, sy: Any, H: int, W: int):
     """Flat in-plane offsets of the four taps (clamped) and their bilinear factors.
 
     Returns o00, o10, o01, o11 (offsets y * W + x of the taps, clamped into the image),
-    ax, ay (fractions) and kx0, kx1, ky0, ky1 (1 where the tap column / row is inside, else
-    0): a tap outside the image reads a clamped pixel whose value :func:`_in` then drops.
+    ax, ay (fractions), kx0, kx1, ky0, ky1 (1 where the tap column / row is inside, else 0)
+    and ``inner`` (1 where all four taps are inside): a tap outside the image reads a
+    clamped pixel whose value :func:`_tap4` then drops.
     """
     one = type(sx)(1.0)
     zero = type(sx)(0.0)
@@ -74,17 +82,46 @@ def _taps(sx: Any, sy: Any, H: int, W: int):
     kx1 = wp.where(x0 + 1 < W, one, zero)
     ky0 = wp.where(y0 >= 0, one, zero)
     ky1 = wp.where(y0 + 1 < H, one, zero)
+    inner = 0
+    if x0 >= 0 and x0 + 1 < W and y0 >= 0 and y0 + 1 < H:
+        inner = 1
     xa = wp.max(x0, 0)
     xb = wp.min(x0 + 1, W - 1)
     ya = wp.max(y0, 0) * W
     yb = wp.min(y0 + 1, H - 1) * W
-    return ya + xa, ya + xb, yb + xa, yb + xb, ax, ay, kx0, kx1, ky0, ky1
+    return ya + xa, ya + xb, yb + xa, yb + xb, ax, ay, kx0, kx1, ky0, ky1, inner
 
 
 @wp.func
 def _in(value: Any, kx: Any, ky: Any):
     """``value`` where the tap is inside the image (kx * ky == 1), else exactly zero."""
     return wp.where(kx * ky > type(value)(0.0), value, type(value)(0.0))
+
+
+@wp.func
+def _tap4(src: wp.array(dtype=Any), o: int, o00: int, o10: int, o01: int, o11: int,
+          kx0: Any, kx1: Any, ky0: Any, ky1: Any, inner: int):
+    """The four taps of one channel plane at base ``o``, in the accumulation type (that of
+    kx0); taps outside the image are exactly zero (nothing to drop when ``inner``)."""
+    f00 = type(kx0)(src[o + o00])
+    f10 = type(kx0)(src[o + o10])
+    f01 = type(kx0)(src[o + o01])
+    f11 = type(kx0)(src[o + o11])
+    if inner == 0:
+        f00 = _in(f00, kx0, ky0)
+        f10 = _in(f10, kx1, ky0)
+        f01 = _in(f01, kx0, ky1)
+        f11 = _in(f11, kx1, ky1)
+    return f00, f10, f01, f11
+
+
+@wp.func
+def _volume_index(b: int, c0: int, d: int, pix: int, C: int, D: int, HW: int, cl: int):
+    """Flat index of volume entry (b, c0, d, pix) and the step between channels: [B, C, D, H, W]
+    contiguous, or channels-last-3d (``cl``: [B, D, H, W, C] in memory)."""
+    if cl != 0:
+        return ((b * D + d) * HW + pix) * C + c0, 1
+    return ((b * C + c0) * D + d) * HW + pix, D * HW
 
 
 @wp.func
@@ -106,7 +143,7 @@ def _sum_views(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: 
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1, inner = _taps(sx, sy, H, W)
             w00 = (one - ax) * (one - ay)
             w10 = ax * (one - ay)
             w01 = (one - ax) * ay
@@ -114,9 +151,8 @@ def _sum_views(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: 
             base = (row * C + c0) * HW
             for i in range(CHUNK):
                 if c0 + i < C:
-                    o = base + i * HW
-                    f = (w00 * _in(src[o + o00], kx0, ky0) + w10 * _in(src[o + o10], kx1, ky0)
-                         + w01 * _in(src[o + o01], kx0, ky1) + w11 * _in(src[o + o11], kx1, ky1))
+                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1, inner)
+                    f = w00 * f00 + w10 * f10 + w01 * f01 + w11 * f11
                     s[i] = s[i] + f
                     q[i] = q[i] + f * f
     return s, q
@@ -131,6 +167,7 @@ def cost_volume_fwd_planar(
     V: int,
     C: int,
     chunk0: int,
+    cl: int,
     out: wp.array(dtype=Any),
 ):
     kb, d, y, x = wp.tid()
@@ -153,15 +190,15 @@ def cost_volume_fwd_planar(
     rbase = (b * C + c0) * HW + pix
     for i in range(CHUNK):
         if c0 + i < C:
-            r = ref[rbase + i * HW]
+            r = type(z)(ref[rbase + i * HW])
             s[i] = r
             q[i] = r * r
     s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
-    obase = ((b * C + c0) * D + d) * HW + pix
+    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
     for i in range(CHUNK):
         if c0 + i < C:
             m = s[i] * inv_n
-            out[obase + i * D * HW] = _clamp0(q[i] * inv_n - m * m)
+            out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
 
 
 @wp.kernel
@@ -174,6 +211,7 @@ def cost_volume_bwd_planar(
     V: int,
     C: int,
     chunk0: int,
+    cl: int,
     want_ref: int,
     want_src: int,
     want_depth: int,
@@ -184,9 +222,10 @@ def cost_volume_bwd_planar(
     """Gradients of the chunk's channels; grad_depth [n_chunks * B, D, H, W] gets its plane.
 
     With out = mean(f^2) - mean(f)^2 over the N = V + 1 views, d out / d f_i = 2/N (f_i - m),
-    and zero where the forward clamped a negative variance to zero. grad_ref is accumulated
-    and grad_src scattered with atomics (both must start at zero); grad_depth[chunk * B + b]
-    is stored.
+    and zero where the forward clamped a negative variance to zero. ``grad_out`` is laid out
+    as the forward's output (``cl``); grad_ref and grad_src are in the accumulation type (the
+    depth's) whatever the features' type: grad_ref is accumulated and grad_src scattered with
+    atomics (both must start at zero); grad_depth[chunk * B + b] is stored.
     """
     kb, d, y, x = wp.tid()
     B = depth.shape[0]
@@ -206,17 +245,17 @@ def cost_volume_bwd_planar(
     two_n = type(z)(2.0) * inv_n
     pix = y * W + x
     rbase = (b * C + c0) * HW + pix
-    gbase = ((b * C + c0) * D + d) * HW + pix
+    gbase, gstep = _volume_index(b, c0, d, pix, C, D, HW, cl)
     r = wp.vector(zero, length=CHUNK)
     g = wp.vector(zero, length=CHUNK)
     s = wp.vector(zero, length=CHUNK)
     q = wp.vector(zero, length=CHUNK)
     for i in range(CHUNK):
         if c0 + i < C:
-            r[i] = ref[rbase + i * HW]
+            r[i] = type(z)(ref[rbase + i * HW])
             s[i] = r[i]
             q[i] = r[i] * r[i]
-            g[i] = grad_out[gbase + i * D * HW] * two_n
+            g[i] = type(z)(grad_out[gbase + i * gstep]) * two_n
     s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
     m = s * inv_n
     for i in range(CHUNK):  # as in the forward: clamped channels get no gradient
@@ -231,16 +270,12 @@ def cost_volume_bwd_planar(
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1, inner = _taps(sx, sy, H, W)
             base = (row * C + c0) * HW
             coef = wp.vector(zero, length=CHUNK)
             for i in range(CHUNK):
                 if c0 + i < C:
-                    o = base + i * HW
-                    f00 = _in(src[o + o00], kx0, ky0)
-                    f10 = _in(src[o + o10], kx1, ky0)
-                    f01 = _in(src[o + o01], kx0, ky1)
-                    f11 = _in(src[o + o11], kx1, ky1)
+                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1, inner)
                     top = f00 + (f10 - f00) * ax
                     bot = f01 + (f11 - f01) * ax
                     f = top + (bot - top) * ay
@@ -258,14 +293,22 @@ def cost_volume_bwd_planar(
         grad_depth[chunk * B + b, d, y, x] = gz
 
 
+# (features, geometry and accumulation) types: low-precision features are read and the
+# volume written in their type, everything else is float32
+TYPES = ((wp.float32, wp.float32), (wp.float64, wp.float64), (wp.bfloat16, wp.float32), (wp.float16, wp.float32))
+
+
 def _declare_overloads() -> None:
-    for dt in (wp.float32, wp.float64):
-        a1 = wp.array(dtype=dt)
+    for ft, dt in TYPES:
+        af = wp.array(dtype=ft)
+        ag = wp.array(dtype=dt)
         a4 = wp.array4d(dtype=dt)
         a2 = wp.array2d(dtype=dt)
-        _launch.declare(cost_volume_fwd_planar, dt, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "out": a1})
-        _launch.declare(cost_volume_bwd_planar, dt, {"ref": a1, "src": a1, "rel": a2, "depth": a4, "grad_out": a1,
-             "grad_ref": a1, "grad_src": a1, "grad_depth": a4},
+        _launch.declare(cost_volume_fwd_planar, ft, {"ref": af, "src": af, "rel": a2, "depth": a4, "out": af})
+        _launch.declare(
+            cost_volume_bwd_planar, ft,
+            {"ref": af, "src": af, "rel": a2, "depth": a4, "grad_out": af,
+             "grad_ref": ag, "grad_src": ag, "grad_depth": a4},
         )
 
 

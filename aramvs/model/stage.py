@@ -99,9 +99,11 @@ class DepthStage(nn.Module):
         self.backend = backend
 
     def forward(self, ref_feat, src_feats, ref_proj, src_projs, hypotheses) -> dict[str, torch.Tensor]:
-        # Under autocast the features arrive in bf16/fp16; the kernels work in the
-        # hypotheses' float32/float64, and the U-Net's convs go back to low precision.
-        if ref_feat.dtype != hypotheses.dtype:
+        # Under autocast the features arrive in bf16/fp16: the cost volume reads them as they
+        # are, computes in the hypotheses' float32 and hands the U-Net a volume of their type
+        # (what autocast would have cast a float32 volume to). Other features go to the
+        # hypotheses' dtype.
+        if ref_feat.dtype not in (torch.bfloat16, torch.float16) or hypotheses.dtype != torch.float32:
             ref_feat = ref_feat.to(hypotheses.dtype)
             src_feats = src_feats.to(hypotheses.dtype)
         # the fused U-Net runs channels-last on the CPU: have the kernel write it so

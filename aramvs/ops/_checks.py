@@ -6,10 +6,14 @@ from typing import Sequence
 import torch
 
 FLOAT_DTYPES = (torch.float32, torch.float64)
+# what features may also be (the cost volume reads them as they come from autocast)
+HALF_DTYPES = (torch.bfloat16, torch.float16)
 
 
-def tensor(name: str, t, shape: Sequence[int | str | None], *, finite: bool = False) -> torch.Tensor:
-    """Check that ``t`` is a float32/float64 tensor of the given symbolic shape.
+def tensor(name: str, t, shape: Sequence[int | str | None], *, finite: bool = False,
+           half: bool = False) -> torch.Tensor:
+    """Check that ``t`` is a float32/float64 tensor (``half``: or bfloat16/float16) of the
+    given symbolic shape.
 
     ``shape`` entries are ints (exact), strings (a named size, reported in the message) or
     None (any size).
@@ -22,8 +26,9 @@ def tensor(name: str, t, shape: Sequence[int | str | None], *, finite: bool = Fa
     for i, (s, n) in enumerate(zip(shape, t.shape)):
         if isinstance(s, int) and s != n:
             raise ValueError(f"{name} must have size {s} in dim {i}, got shape {list(t.shape)}")
-    if t.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name} must be float32 or float64, got {t.dtype}")
+    if t.dtype not in FLOAT_DTYPES + (HALF_DTYPES if half else ()):
+        kinds = "float32, float64, bfloat16 or float16" if half else "float32 or float64"
+        raise ValueError(f"{name} must be {kinds}, got {t.dtype}")
     if finite and not bool(torch.isfinite(t).all()):
         raise ValueError(f"{name} contains NaN or Inf")
     return t

@@ -67,9 +67,14 @@ def homography_warp_variance(
         src_projs: [B, V, 4, 4]; depth: [B, D, H, W].
 
     Returns:
-        [B, C, D, H, W]: mean of squares minus square of mean over the V + 1 views, clamped
-        at zero (float rounding can take it slightly below; no gradient where clamped).
+        [B, C, D, H, W] of the features' dtype: mean of squares minus square of mean over
+        the V + 1 views, clamped at zero (float rounding can take it slightly below; no
+        gradient where clamped). Computed in the depth's dtype (16-bit features are
+        converted first and the result rounded once to their type).
     """
+    out_dtype = ref_feat.dtype
+    if out_dtype != depth.dtype:
+        ref_feat, src_feats = ref_feat.to(depth.dtype), src_feats.to(depth.dtype)
     B, C, H, W = ref_feat.shape
     V = src_feats.shape[1]
     D = depth.shape[1]
@@ -92,4 +97,4 @@ def homography_warp_variance(
         s2 = s2 + warped * warped
     n = float(V + 1)
     mean = s / n
-    return torch.clamp_min(s2 / n - mean * mean, 0.0)
+    return torch.clamp_min(s2 / n - mean * mean, 0.0).to(out_dtype)

@@ -9,10 +9,12 @@ volume: channels-last ``vec4`` (``kernels/cost_volume.py``) and channel-planar
 Inputs arrive checked from :func:`aramvs.ops.homography_warp_variance` (contiguous for the
 planar layout; the vec4 layout repacks the features channels-last itself, so channels-last
 features need no copy); ``rel`` is [B * V, 12], rows 0..2 of the reference-to-source maps in
-the features' dtype. With ``channels_last`` the volume comes back in
-``torch.channels_last_3d`` memory (what oneDNN's 3D convs want): the vec4 kernel writes it
-directly when B == 1 (its [B * C, D, H, W] output index has no single stride otherwise), every
-other case converts after the launch.
+the depth's dtype. 16-bit features (bfloat16, float16) give a volume of their type: the
+planar kernels read and write it directly, the vec4 glue converts around its float32 kernels.
+With ``channels_last`` the volume comes back in ``torch.channels_last_3d`` memory (what
+oneDNN's and cuDNN's 3D convs want): the planar kernel writes it so (and reads a gradient in
+that layout), the vec4 kernel when B == 1 (its [B * C, D, H, W] output index has no single
+stride otherwise); the vec4 layout's other cases convert after the launch.
 """
 from __future__ import annotations
 
@@ -149,7 +151,7 @@ def _flat(t: torch.Tensor, name: str):
     return _launch.view(t, (t.numel(),))
 
 
-def _forward_planar(ref, src, rel, depth) -> torch.Tensor:
+def _forward_planar(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume_planar as k
 
@@ -157,14 +159,15 @@ def _forward_planar(ref, src, rel, depth) -> torch.Tensor:
     V = src.shape[1]
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
-    out = torch.empty(B, C, D, H, W, dtype=ref.dtype, device=ref.device)
-    a_ref, a_src, a_out = _flat(ref, "ref_feat"), _flat(src, "src_feats"), _flat(out, "the cost volume")
+    out = _empty_volume(ref, D, channels_last)  # the kernel writes either layout
+    a_ref, a_src = _flat(ref, "ref_feat"), _flat(src, "src_feats")
+    a_out = _flat(out.permute(0, 2, 3, 4, 1) if channels_last else out, "the cost volume")
     a_rel = _launch.view(rel)
     a_dep = _launch.view(depth)
 
     def tile(_i, lo, hi):
         _launch.launch(k.cost_volume_fwd_planar, ((hi - lo) * B, D, H, W),
-                       [a_ref, a_src, a_rel, a_dep, V, C, lo], like=ref, outputs=[a_out])
+                       [a_ref, a_src, a_rel, a_dep, V, C, lo, int(channels_last)], like=ref, outputs=[a_out])
 
     _launch.run_tiles(tile, chunks, like=ref)
     return out
@@ -177,26 +180,30 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
     B, C, H, W = ref.shape
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
-    g_ref = torch.zeros_like(ref)
-    g_src = torch.zeros_like(src)
+    # the kernel reads a channels-last-3d gradient as it is, anything else contiguous
+    cl = grad.permute(0, 2, 3, 4, 1).is_contiguous()
+    grad_mem = grad.permute(0, 2, 3, 4, 1) if cl else grad.contiguous()
+    # feature gradients accumulate in the depth's type (float32 for 16-bit features)
+    g_ref = torch.zeros(ref.shape, dtype=depth.dtype, device=ref.device)
+    g_src = torch.zeros(src.shape, dtype=depth.dtype, device=src.device)
     # one depth-gradient plane per channel chunk (plain stores), whatever the tiling
     g_dep = torch.zeros((chunks * B, D, H, W) if want_depth else (1, 1, 1, 1), dtype=depth.dtype,
                         device=depth.device)
     a = dict(ref=_flat(ref, "ref_feat"), src=_flat(src, "src_feats"), rel=_launch.view(rel),
-             dep=_launch.view(depth), grad=_flat(grad, "the cost-volume gradient"),
+             dep=_launch.view(depth), grad=_flat(grad_mem, "the cost-volume gradient"),
              g_ref=_flat(g_ref, "ref_feat"), g_src=_flat(g_src, "src_feats"), g_dep=_launch.view(g_dep))
 
     def tile(_i, lo, hi):
         _launch.launch(
             k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
-            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, lo,
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, lo, int(cl),
              int(want_ref), int(want_src), int(want_depth)],
             like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
         )
 
     _launch.run_tiles(tile, chunks, like=ref)
     g_dep = g_dep.view(chunks, B, D, H, W).sum(0) if want_depth else torch.zeros_like(depth)
-    return g_ref, g_src, g_dep
+    return g_ref.to(ref.dtype), g_src.to(src.dtype), g_dep
 
 
 # ----------------------------------------------------------------------------- registration
@@ -204,8 +211,10 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
 
 def _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last=False) -> torch.Tensor:
     if layout == "planar":
-        out = _forward_planar(ref_feat, src_feats, rel, depth)
-        return out.contiguous(memory_format=torch.channels_last_3d) if channels_last else out
+        return _forward_planar(ref_feat, src_feats, rel, depth, channels_last)
+    if ref_feat.dtype != depth.dtype:  # 16-bit features: the vec4 kernels work in the depth's type
+        out = _forward_vec4(ref_feat.to(depth.dtype), src_feats.to(depth.dtype), rel, depth, channels_last)
+        return out.to(ref_feat.dtype)
     return _forward_vec4(ref_feat, src_feats, rel, depth, channels_last)
 
 
@@ -221,8 +230,12 @@ def _(ref_feat, src_feats, rel, depth, layout, channels_last=False):
 
 
 def _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout):
-    fn = _backward_planar if layout == "planar" else _backward_vec4
-    return fn(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+    if layout == "planar":
+        return _backward_planar(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+    dt = depth.dtype
+    g_ref, g_src, g_dep = _backward_vec4(grad.to(dt).contiguous(), ref_feat.to(dt), src_feats.to(dt), rel, depth,
+                                         want_ref, want_src, want_depth)
+    return g_ref.to(ref_feat.dtype), g_src.to(src_feats.dtype), g_dep
 
 
 @torch.library.custom_op("aramvs::cost_volume_backward", mutates_args=())
@@ -247,7 +260,8 @@ def _setup_context(ctx, inputs, output):
 def _backward(ctx, grad):
     ref_feat, src_feats, rel, depth = ctx.saved_tensors
     want_ref, want_src, _, want_depth = ctx.needs_input_grad[:4]
-    grad = grad.contiguous()
+    if ctx.layout != "planar" or not grad.permute(0, 2, 3, 4, 1).is_contiguous():
+        grad = grad.contiguous()  # the planar kernel also reads a channels-last-3d gradient as it is
     # outside torch.compile, on plain tensors, the implementation is called directly (no
     # second custom-op dispatch)
     direct = direct_backward(grad, ref_feat, src_feats, rel, depth)

@@ -109,6 +109,31 @@ class TestARAIMVSNet:
             assert a.abs().sum() > 0
             torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-9)
 
+    @pytest.mark.parametrize("backend", ["warp", "torch"])
+    def test_bf16_autocast_gives_the_unets_a_bf16_volume(self, backend):
+        """Under autocast the stages pass the bf16 features to the cost volume as they are:
+        each 3D U-Net gets a bf16 volume (float32 arithmetic rounded once), the loss trains."""
+        from aramvs.kernels import _launch
+
+        if backend == "warp" and not _launch.available("cpu"):
+            pytest.skip("Warp is not available on the CPU here")
+        torch.manual_seed(5)
+        images, K, E, dr = _inputs(1, 3, 64, 64, seed=5)
+        gt = dr[:, :1, None] * 1.6 + torch.rand(1, 64, 64)
+        model = ARAIMVSNet(_tiny(), backend=backend)
+        seen = []
+        for stage in model.stages:
+            stage.regularise.register_forward_pre_hook(lambda _m, args: seen.append(args[0].dtype))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = model(images, K, E, dr)
+            loss, _ = mvs_loss(out, gt, None, model.config)
+        assert seen == [torch.bfloat16] * 4
+        loss.backward()
+        assert torch.isfinite(loss)
+        grad = model.features.edb1.down[0].weight.grad
+        assert grad is not None and bool(torch.isfinite(grad).all()) and grad.abs().sum() > 0
+        assert out["depth"].dtype == torch.float32
+
     def test_scn_learns_from_the_stage2_loss_only(self):
         torch.manual_seed(5)
         cfg = _tiny()

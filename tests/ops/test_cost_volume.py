@@ -108,8 +108,43 @@ class TestHomographyWarpVariance:
         torch.testing.assert_close(out, plain, rtol=0, atol=0)
         g = torch.randn(out.shape, generator=torch.Generator().manual_seed(5))
         wrt = (inputs["ref_feat"], inputs["src_feats"], inputs["depth"])
-        for a, b in zip(torch.autograd.grad(out, wrt, g), torch.autograd.grad(plain, wrt, g)):
-            torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+        want = torch.autograd.grad(plain, wrt, g, retain_graph=True)
+        # a contiguous gradient, and one in channels_last_3d memory (what the 3D convs give back)
+        for gg in (g, g.contiguous(memory_format=torch.channels_last_3d)):
+            for a, b in zip(torch.autograd.grad(out, wrt, gg, retain_graph=True), want):
+                torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+
+    @pytest.mark.parametrize("case", SMALL, ids=lambda c: c.name)
+    @pytest.mark.parametrize("half", [torch.bfloat16, torch.float16], ids=str)
+    @pytest.mark.parametrize("channels_last", [False, True], ids=["contiguous", "channels_last"])
+    def test_16_bit_features_match_twin(self, case, half, channels_last, layout, seed):
+        """bf16/fp16 features (autocast's) with float32 depths: a volume of their type, the
+        float32 volume of the same feature values rounded once; gradients of their type."""
+        inputs = make_inputs(case, seed=seed)
+        for k in ("ref_feat", "src_feats"):
+            inputs[k] = inputs[k].to(half).requires_grad_()
+        inputs["depth"].requires_grad_()
+        out_w = homography_warp_variance(**inputs, backend="warp", channels_last=channels_last)
+        out_t = homography_warp_variance(**inputs, backend="torch", channels_last=channels_last)
+        assert out_w.dtype == out_t.dtype == half
+        fmt = torch.channels_last_3d if channels_last else torch.contiguous_format
+        assert out_w.is_contiguous(memory_format=fmt) and out_t.is_contiguous(memory_format=fmt)
+        full = homography_warp_variance(**dict(inputs, ref_feat=inputs["ref_feat"].float(),
+                                               src_feats=inputs["src_feats"].float()), backend="torch")
+        assert torch.equal(out_t, full.to(half))
+        # float32 sums in another order: equal after rounding but where a sum lies within its
+        # last bits of a rounding boundary (one 16-bit step)
+        step = 2.0 ** -7 if half == torch.bfloat16 else 2.0 ** -10
+        torch.testing.assert_close(out_w.float(), full, rtol=step, atol=1e-6, msg=f"forward differs (seed {seed})")
+        assert (out_w != out_t).float().mean() < 0.01
+        g = torch.randn(out_w.shape, generator=torch.Generator().manual_seed(seed + 1)).to(half)
+        wrt = (inputs["ref_feat"], inputs["src_feats"], inputs["depth"])
+        gw = torch.autograd.grad(out_w, wrt, g)
+        gt = torch.autograd.grad(out_t, wrt, g)
+        for name, a, b in zip(("ref_feat", "src_feats", "depth"), gw, gt):
+            assert a.dtype == b.dtype == (half if name != "depth" else torch.float32)
+            torch.testing.assert_close(a.float(), b.float(), rtol=4 * step, atol=1e-3 * float(b.abs().max()),
+                                       msg=f"grad {name} differs (seed {seed})")
 
     def test_opcheck_registration(self, layout):
         case = CostVolumeCase("oc", 1, 2, 5, 3, 6, 7, per_pixel=True)
@@ -318,6 +353,13 @@ class TestHomographyWarpVariance:
         inputs = self._good()
         inputs[name] = bad(inputs[name])
         with pytest.raises(ValueError, match=name):
+            homography_warp_variance(**inputs)
+
+    def test_16_bit_features_need_a_float32_depth(self):
+        inputs = self._good()
+        inputs = dict(inputs, ref_feat=inputs["ref_feat"].bfloat16(), src_feats=inputs["src_feats"].bfloat16(),
+                      depth=inputs["depth"].double())
+        with pytest.raises(ValueError, match="depth must be float32 with torch.bfloat16 features"):
             homography_warp_variance(**inputs)
 
     def test_wrong_dtype(self):
