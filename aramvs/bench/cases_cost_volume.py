@@ -73,9 +73,20 @@ def ring_cameras(B: int, V: int, H: int, W: int, *, dtype=torch.float32, device=
 def make_inputs(case: CostVolumeCase, *, device="cpu", dtype=torch.float32, seed=0, requires_grad=False):
     """Random features, ring cameras and hypotheses for ``case``.
 
+    ``dtype`` bfloat16 or float16: features of that type (autocast's) with float32 cameras
+    and hypotheses, the same values as the float32 case rounded once.
+
     Returns:
         dict(ref_feat, src_feats, ref_proj, src_projs, depth).
     """
+    if dtype in (torch.bfloat16, torch.float16):
+        out = make_inputs(case, device=device, dtype=torch.float32, seed=seed)
+        for k in ("ref_feat", "src_feats"):
+            out[k] = out[k].to(dtype)
+        if requires_grad:
+            for k in ("ref_feat", "src_feats", "depth"):
+                out[k].requires_grad_(True)
+        return out
     g = torch.Generator().manual_seed(seed)
     B, V, C, D, H, W = case.B, case.V, case.C, case.D, case.H, case.W
     ref_proj, src_projs = ring_cameras(B, V, H, W, dtype=dtype, device=device, generator=g)

@@ -115,7 +115,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--backends", default="torch,warp", help="comma-separated backends to time (torch,warp)")
     ap.add_argument("--threads", default="", help="CPU: comma-separated thread counts to compare, e.g. 1,2")
-    ap.add_argument("--dtype", default="float32", help="float32 or float64")
+    ap.add_argument("--dtype", default="float32",
+                    help="float32 or float64; for cost_volume also bfloat16 or float16 (16-bit features, "
+                         "float32 hypotheses)")
     ap.add_argument("--reps", type=int, default=0, help="repetitions (default 5 CPU, 50 GPU)")
     ap.add_argument("--no-backward", action="store_true", help="time the forward pass only")
     ap.add_argument("--json", default="", help="write the raw rows here")
@@ -138,6 +140,15 @@ def run(args) -> int:
         return 0
 
     ops = list(OPS) if args.ops == "all" else args.ops.split(",")
+    unknown = [op for op in ops if op not in OPS]
+    if unknown:
+        raise SystemExit(f"--ops: unknown op(s) {', '.join(unknown)} (known: {', '.join(OPS)})")
+    if args.ops == "all":
+        ops = [op for op in ops if args.dtype in OPS[op].dtypes]
+    wrong = [op for op in ops if args.dtype not in OPS[op].dtypes]
+    if wrong:
+        raise SystemExit(f"--dtype {args.dtype}: not an input type of {', '.join(wrong)} "
+                         f"(they take {' or '.join(OPS[wrong[0]].dtypes)})")
     threads = [int(t) for t in args.threads.split(",") if t] or [None]
     rows = []
     for op in ops:

@@ -22,6 +22,7 @@ class OpSpec:
     grad_inputs: tuple[str, ...]  # names of differentiable inputs ("" = not differentiable)
     min_bytes: Callable[[object, torch.dtype], int] | None = None
     warm_case: object = None  # a tiny case run first, so module loads stay out of the numbers
+    dtypes: tuple[str, ...] = ("float32", "float64")  # what --dtype may be for this op
 
 
 def _cv_run(inputs, backend):
@@ -31,9 +32,10 @@ def _cv_run(inputs, backend):
 
 
 def _cv_bytes(case, dtype):
-    e = torch.tensor([], dtype=dtype).element_size()
+    e = torch.tensor([], dtype=dtype).element_size()  # features and volume
+    ed = 4 if e == 2 else e  # float32 hypotheses with 16-bit features
     n = case.B * case.H * case.W
-    return e * (n * case.C * case.D + n * case.C * (case.V + 1) + n * case.D)
+    return e * (n * case.C * case.D + n * case.C * (case.V + 1)) + ed * n * case.D
 
 
 def _hy_cases(op):
@@ -79,6 +81,7 @@ OPS: dict[str, OpSpec] = {
             case, device=device, dtype=dtype, seed=seed, requires_grad=requires_grad),
         _cv_run, ("ref_feat", "src_feats", "depth"), _cv_bytes,
         cv.CostVolumeCase("warm", 1, 1, 4, 2, 8, 8, per_pixel=True),
+        dtypes=("float32", "float64", "bfloat16", "float16"),
     ),
     "adia_hypotheses": OpSpec(
         "adia_hypotheses", _hy_cases("adia"), _hy_make, _adia_run, ("depth", "sigma"), _adia_bytes,

@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Issue 12 on the GPU machine once Warp is installed there (../shared/gpu): the planar cost
+# volume's channels per thread (ARAMVS_CV_CHUNK) and feature type, the small ops' backward
+# passes, and the whole model, in one call on one card.
+#
+#   [CHUNKS="8 16 32 4"] [DTYPES="float32 bfloat16"] [NCU=1] bash bench/gpu_cv_sweep.sh
+#
+# 1. torch's cost volume once per feature type (`aramvs bench --backends torch`, DTU and
+#    training cases), then the Warp kernels at each chunk size -> $OUT/cv_<dtype>_<who>.json;
+#    bench/cv_sweep_table.py prints torch/Warp ratios of the same call.
+# 2. ADIA and depth regression, both backends, forward and backward -> $OUT/small_ops.json.
+# 3. bench_pipeline: DTU-setting inference and the bf16 training step, both backends, at the
+#    chunk size the sweep found fastest at dtu-stage2 (forward + backward) -> $OUT/pipeline.json;
+#    that chunk size is left in /tmp/aramvs_best_chunk for a later call on the same machine.
+# 4. NCU=1: Nsight Compute's summary of one stage-2 forward launch at that chunk size
+#    (Firecracker machines only; gVisor has no counters) -> $OUT/ncu_stage2.txt.
+# Logs in $OUT/cv_sweep.log; the summary is printed last.
+set -uo pipefail
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+out=${OUT:-/tmp/out}
+mkdir -p "$out"
+log=$out/cv_sweep.log
+sum=$out/cv_sweep_summary.txt
+: > "$sum"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$sum"
+python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__)" 2>&1 | tail -1 | tee -a "$sum"
+git log -1 --format='commit %h %s' 2>/dev/null | cut -c1-100 | tee -a "$sum"
+step() {  # step LIMIT NAME CMD...
+  local limit=$1 name=$2; shift 2
+  echo "=== $name: $*" >> "$log"
+  local t0; t0=$(date +%s%N)
+  timeout "$limit" "$@" >> "$log" 2>&1
+  local rc=$?
+  echo "$name: exit $rc, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
+  return $rc
+}
+reps=${REPS:-30}
+for dt in ${DTYPES:-float32 bfloat16}; do
+  step 150 "cv torch $dt" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu,train \
+    --backends torch --dtype "$dt" --reps "$reps" --json "$out/cv_${dt}_torch.json"
+  for c in ${CHUNKS:-8 16 32 4}; do
+    ARAMVS_CV_CHUNK=$c step 120 "cv warp $dt chunk $c" python3 -m aramvs.bench.ops --device cuda \
+      --ops cost_volume --cases dtu,train --backends warp --dtype "$dt" --reps "$reps" \
+      --json "$out/cv_${dt}_c$c.json"
+  done
+done
+step 120 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \
+  --cases dtu,train --reps 50 --json "$out/small_ops.json"
+python3 bench/cv_sweep_table.py "$out" > "$out/cv_sweep_table.md" 2>> "$log"
+cat "$out/cv_sweep_table.md" >> "$sum"
+best=$(sed -n 's/^best chunk: \([0-9]*\).*/\1/p' "$out/cv_sweep_table.md" | head -1)
+best=${best:-8}
+echo "$best" > /tmp/aramvs_best_chunk
+ARAMVS_CV_CHUNK=$best step 240 "pipeline (chunk $best)" python3 -m bench.bench_pipeline --device cuda --amp bf16 \
+  --train-batch 4 --reps 10 --json "$out/pipeline.json"
+if [ "${NCU:-1}" = 1 ] && command -v ncu > /dev/null; then
+  ARAMVS_CV_CHUNK=$best step 150 "ncu stage-2 forward" ncu --clock-control none --kernel-name regex:cost_volume_fwd_planar \
+    --launch-skip 1 --launch-count 1 --section SpeedOfLight --section MemoryWorkloadAnalysis \
+    --section Occupancy --section LaunchStats --section WarpStateStats \
+    python3 -m aramvs.bench.ops --one cost_volume:dtu-stage2:warp --device cuda --reps 1 --no-backward
+  sed -n '/cost_volume_fwd_planar/,$p' "$log" | grep -vE '^\s*$' | tail -120 > "$out/ncu_stage2.txt"
+fi
+grep -E '^\| (infer|train)' "$log" >> "$sum"
+cat "$sum"

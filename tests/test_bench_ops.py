@@ -1,0 +1,41 @@
+"""``aramvs bench`` (aramvs.bench.ops): dtype and op checks, a 16-bit cost-volume run."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from aramvs.bench import ops
+from aramvs.bench.cases_cost_volume import CostVolumeCase, make_inputs
+from aramvs.kernels import _launch
+
+
+class TestBenchOps:
+    def test_unknown_op_is_named(self):
+        with pytest.raises(SystemExit, match="unknown op.*cost_volumes"):
+            ops.main(["--device", "cpu", "--ops", "cost_volumes"])
+
+    def test_16_bit_dtype_only_for_the_cost_volume(self):
+        with pytest.raises(SystemExit, match="--dtype bfloat16: not an input type of depth_regression"):
+            ops.main(["--device", "cpu", "--ops", "depth_regression", "--dtype", "bfloat16"])
+
+    def test_16_bit_cases_are_the_float32_ones_rounded(self):
+        case = CostVolumeCase("c", 1, 2, 5, 3, 6, 7, per_pixel=True)
+        full = make_inputs(case, seed=3)
+        half = make_inputs(case, dtype=torch.bfloat16, seed=3, requires_grad=True)
+        assert half["ref_feat"].dtype == half["src_feats"].dtype == torch.bfloat16
+        assert half["depth"].dtype == half["ref_proj"].dtype == torch.float32
+        assert torch.equal(half["src_feats"], full["src_feats"].bfloat16())
+        assert torch.equal(half["depth"], full["depth"])
+        assert all(half[k].requires_grad for k in ("ref_feat", "src_feats", "depth"))
+
+    @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp cannot run on the CPU here")
+    def test_bfloat16_cost_volume_row(self, tmp_path):
+        r = ops.measure("cost_volume", "train-stage4", "warp", "cpu", "bfloat16", reps=1)
+        assert r["dtype"] == "bfloat16" and r["fwd_ms"] > 0 and r["bwd_ms"] > 0
+        # features and volume at 2 bytes, the float32 hypotheses at 4
+        case = ops.OPS["cost_volume"].cases["train-stage4"]
+        n = case.H * case.W
+        assert r["min_bytes"] == 2 * (n * case.C * case.D + n * case.C * (case.V + 1)) + 4 * n * case.D
+        json.dumps(r)
