@@ -8,7 +8,9 @@
 # 1. torch's cost volume once per feature type (`aramvs bench --backends torch`, DTU and
 #    training cases), then the Warp kernels at each chunk size -> $OUT/cv_<dtype>_<who>.json;
 #    bench/cv_sweep_table.py prints torch/Warp ratios of the same call.
-# 2. ADIA and depth regression, both backends, forward and backward -> $OUT/small_ops.json.
+# 2. ADIA and depth regression, both backends, forward and backward -> $OUT/small_ops.json;
+#    the host cost of a launch and of the small ops' calls (bench/launch_overhead.py) ->
+#    $OUT/launch_overhead.md.
 # 3. bench_pipeline: DTU-setting inference and the bf16 training step, both backends, at the
 #    chunk size the sweep found fastest at dtu-stage2 (forward + backward) -> $OUT/pipeline.json;
 #    that chunk size is left in /tmp/aramvs_best_chunk for a later call on the same machine.
@@ -46,8 +48,10 @@ for dt in ${DTYPES:-float32 bfloat16}; do
 done
 step 120 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \
   --cases dtu,train --reps 50 --json "$out/small_ops.json"
+step 60 "launch overhead" python3 -m bench.launch_overhead --device cuda
+sed -n '/^device:/,/^| regression backward, warp/p' "$log" | tail -14 > "$out/launch_overhead.md"
 python3 bench/cv_sweep_table.py "$out" > "$out/cv_sweep_table.md" 2>> "$log"
-cat "$out/cv_sweep_table.md" >> "$sum"
+cat "$out/cv_sweep_table.md" "$out/launch_overhead.md" >> "$sum"
 best=$(sed -n 's/^best chunk: \([0-9]*\).*/\1/p' "$out/cv_sweep_table.md" | head -1)
 best=${best:-8}
 echo "$best" > /tmp/aramvs_best_chunk
