@@ -126,12 +126,20 @@ class SceneDataset(Dataset):
         """The resize/crop/pad plan of item ``index`` (e.g. to crop a padded depth map back)."""
         return self.plans[self.items[index][0]]
 
-    def __getitem__(self, index: int) -> dict:
+    def _views(self, index: int):
         k, ref, srcs = self.items[index]
         if self.num_src is not None:
             srcs = self.sampling.pick(srcs, self.num_src, index, self.epoch)
         scene = self.scenes[k]
-        views = [scene.views[v] for v in [ref] + srcs]
+        return k, ref, scene, [scene.views[v] for v in [ref] + srcs]
+
+    def image_paths(self, index: int) -> list[Path]:
+        """The image files item ``index`` reads, reference first (e.g. to start decoding
+        them early)."""
+        return [v.image for v in self._views(index)[3]]
+
+    def __getitem__(self, index: int) -> dict:
+        k, ref, scene, views = self._views(index)
         depth = mask = None
         if self.load_gt:
             rv = views[0]

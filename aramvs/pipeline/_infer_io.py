@@ -30,7 +30,10 @@ class ImageCache:
     The references of a scene share most of their images (a view is the source of its
     neighbours), so inference through the cache decodes each image about once instead of
     once per reference using it. Thread-safe: an image another thread is reading is waited
-    for, not read twice; the arrays returned are shared and read-only.
+    for, not read twice; the arrays returned are shared and read-only. With decoder threads
+    (:meth:`start_decoders`), :meth:`prefetch` decodes a reference's images side by side
+    instead of one after the other in the thread that loads the reference: the first view
+    waits for one decode, not for seven.
     """
 
     def __init__(self, read: Callable[[Path], np.ndarray], capacity: int):
@@ -40,6 +43,38 @@ class ImageCache:
         self._images: OrderedDict[str, np.ndarray] = OrderedDict()
         self._reading: dict[str, Future] = {}
         self.hits = self.misses = 0
+        self._pool: ThreadPoolExecutor | None = None
+
+    def start_decoders(self, threads: int) -> None:
+        """Let :meth:`prefetch` decode on ``threads`` threads of the cache's own (0: never)."""
+        self.close()
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="aramvs-decode") if threads > 0 else None
+
+    def prefetch(self, paths: Iterable[Path]) -> None:
+        """Start reading those of ``paths`` not cached or being read, in order, on the
+        decoder threads (:meth:`start_decoders`; nothing without them). A later call for one
+        of them waits for that read; a failed read is not reported here: the later call
+        reads the file again and raises its error."""
+        if self._pool is None:
+            return
+        for path in paths:
+            key = str(path)
+            with self._lock:
+                if key in self._images or key in self._reading:
+                    continue
+            self._pool.submit(self._read_quietly, path)
+
+    def _read_quietly(self, path: Path) -> None:
+        try:
+            self(path)
+        except BaseException:  # noqa: BLE001 - raised again where the image is used
+            pass
+
+    def close(self) -> None:
+        """Stop the decoder threads (waits for the reads in flight)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     def __call__(self, path: Path) -> np.ndarray:
         key = str(path)

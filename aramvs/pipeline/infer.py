@@ -212,6 +212,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
     threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
+    ds.image_reader.start_decoders(threads)
     reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
     clock["setup"] = time.perf_counter() - t_start
@@ -247,6 +248,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             timings.update(clock)
     finally:
         reader.close()
+        ds.image_reader.close()
         writer.close()
         log.close()
         if bar is not None:
@@ -263,8 +265,11 @@ def _reader(ds, indices, pin: bool, threads: int) -> Prefetcher:
 
 
 def _load_item(ds, index: int, pin: bool) -> dict:
-    """Dataset item ``index``; its tensors in page-locked memory when ``pin`` (CUDA), so the
-    copy to the device can overlap."""
+    """Dataset item ``index`` (its images decoded side by side where the dataset's image
+    cache has decoder threads); its tensors in page-locked memory when ``pin`` (CUDA), so
+    the copy to the device can overlap."""
+    if isinstance(ds.image_reader, ImageCache):
+        ds.image_reader.prefetch(ds.image_paths(index))
     item = ds[index]
     if pin:
         item = {k: (v.pin_memory() if isinstance(v, torch.Tensor) else v) for k, v in item.items()}

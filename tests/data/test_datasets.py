@@ -139,6 +139,21 @@ class TestSceneDataset:
         top.set_epoch(3)
         assert sources(top[0]) == [s for s, _ in ranked[0][:2]]
 
+    def test_image_paths_are_what_the_item_reads(self, tmp_path, rng):
+        from aramvs.data.images import read_image
+
+        ranked = {r: [(s, 1.0 - 0.1 * k) for k, s in enumerate(v for v in range(6) if v != r)] for r in range(6)}
+        root = write_scene(tmp_path / "s", rng, n=6, hw=(64, 64), pairs=ranked)
+        read = []
+        ds = SceneDataset(root, num_src=2, src_sampling="random", src_pool=4, seed=5,
+                          image_reader=lambda p: read.append(p) or read_image(p))
+        for epoch in range(3):
+            ds.set_epoch(epoch)
+            for i in range(len(ds)):
+                read.clear()
+                ds[i]
+                assert read == ds.image_paths(i)
+
     def test_collate(self, tmp_path, rng):
         root = write_scene(tmp_path / "s", rng, n=4, hw=(64, 64), depth=True)
         batch = next(iter(DataLoader(SceneDataset(root, num_src=2), batch_size=2)))

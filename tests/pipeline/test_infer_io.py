@@ -112,6 +112,49 @@ class TestImageCache:
         assert errors == ["x: unreadable", "x: unreadable"]
 
 
+    def test_prefetch_decodes_side_by_side_once(self):
+        started, release = threading.Barrier(3, timeout=5), threading.Event()
+        reads = []
+
+        def read(path):
+            reads.append(path)
+            started.wait()  # all three reads run at once, or this times out
+            release.wait(5)
+            return np.full((2, 2, 3), ord(path), np.float32)
+
+        c = ImageCache(read, capacity=8)
+        c.start_decoders(3)
+        c.prefetch(["a", "b", "c"])
+        release.set()
+        assert [c(p)[0, 0, 0] for p in ("a", "b", "c")] == [97.0, 98.0, 99.0]
+        c.prefetch(["a", "b"])  # cached: not read again
+        c.close()
+        assert sorted(reads) == ["a", "b", "c"] and c.misses == 3
+
+    def test_prefetch_without_decoders_reads_nothing(self):
+        reads = []
+        c = ImageCache(lambda p: reads.append(p) or np.zeros((1, 1, 3), np.float32), capacity=4)
+        c.prefetch(["a"])
+        assert reads == []
+        c("a")
+        assert reads == ["a"]
+
+    def test_a_failed_prefetch_is_raised_by_the_later_read(self):
+        calls = []
+
+        def read(path):
+            calls.append(path)
+            raise OSError(f"{path}: unreadable")
+
+        c = ImageCache(read, capacity=4)
+        c.start_decoders(2)
+        c.prefetch(["x"])
+        c.close()  # the prefetch has run (and failed) by now
+        with pytest.raises(OSError, match="x: unreadable"):
+            c("x")
+        assert calls == ["x", "x"]
+
+
 class TestPrefetcher:
     @pytest.mark.parametrize("depth", [0, 1, 3])
     def test_yields_every_index_in_order(self, depth):
@@ -341,11 +384,21 @@ class TestInferIOThreads:
             InferConfig(image_cache_mib=bad)
 
     def test_every_image_read_once_with_the_cache(self, scene):
-        from aramvs.pipeline.infer import InferConfig, _open_scene
+        from aramvs.pipeline.infer import InferConfig, _load_item, _open_scene
 
         ds = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2))
         for i in range(len(ds)):
             ds[i]
+        assert ds.image_reader.misses == len(ds.scenes[0].views)
+        # the same with the images prefetched by decoder threads, as infer_scene loads items
+        ds = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2))
+        ds.image_reader.start_decoders(2)
+        try:
+            for i in range(len(ds)):
+                item = _load_item(ds, i, pin=False)
+                assert item["images"].shape[0] == len(ds.image_paths(i)) == 3
+        finally:
+            ds.image_reader.close()
         assert ds.image_reader.misses == len(ds.scenes[0].views)
         tiny = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2, image_cache_mib=0))
         assert tiny.image_reader.capacity == 2 * 3  # two references' views whatever the budget
