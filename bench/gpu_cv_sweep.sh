@@ -3,10 +3,11 @@
 # volume's channels per thread (ARAMVS_CV_CHUNK) and feature type, the small ops' backward
 # passes, and the whole model, in one call on one card.
 #
-#   [CHUNKS="8 16 32 4"] [DTYPES="float32 bfloat16"] [NCU=1] bash bench/gpu_cv_sweep.sh
+#   [CHUNKS="8 16 32 4"] [DTYPES="float32 bfloat16-cl"] [NCU=1] bash bench/gpu_cv_sweep.sh
 #
 # 1. torch's cost volume once per feature type (`aramvs bench --backends torch`, DTU and
-#    training cases), then the Warp kernels at each chunk size -> $OUT/cv_<dtype>_<who>.json;
+#    training cases; "-cl": the volume and its cotangent channels-last, as in the model on
+#    CUDA), then the Warp kernels at each chunk size -> $OUT/cv_<type>_<who>.json;
 #    bench/cv_sweep_table.py prints torch/Warp ratios of the same call.
 # 2. ADIA and depth regression, both backends, forward and backward -> $OUT/small_ops.json;
 #    the host cost of a launch and of the small ops' calls (bench/launch_overhead.py) ->
@@ -37,13 +38,15 @@ step() {  # step LIMIT NAME CMD...
   return $rc
 }
 reps=${REPS:-30}
-for dt in ${DTYPES:-float32 bfloat16}; do
-  step 150 "cv torch $dt" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu,train \
-    --backends torch --dtype "$dt" --reps "$reps" --json "$out/cv_${dt}_torch.json"
+# a feature type, with "-cl" the volume and its cotangent channels-last (as in the model)
+for v in ${DTYPES:-float32 bfloat16-cl}; do
+  dt=${v%-cl}; cl=(); [ "$dt" != "$v" ] && cl=(--channels-last)
+  step 150 "cv torch $v" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu,train \
+    --backends torch --dtype "$dt" "${cl[@]}" --reps "$reps" --json "$out/cv_${v}_torch.json"
   for c in ${CHUNKS:-8 16 32 4}; do
-    ARAMVS_CV_CHUNK=$c step 120 "cv warp $dt chunk $c" python3 -m aramvs.bench.ops --device cuda \
-      --ops cost_volume --cases dtu,train --backends warp --dtype "$dt" --reps "$reps" \
-      --json "$out/cv_${dt}_c$c.json"
+    ARAMVS_CV_CHUNK=$c step 120 "cv warp $v chunk $c" python3 -m aramvs.bench.ops --device cuda \
+      --ops cost_volume --cases dtu,train --backends warp --dtype "$dt" "${cl[@]}" --reps "$reps" \
+      --json "$out/cv_${v}_c$c.json"
   done
 done
 step 120 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \

@@ -1,6 +1,7 @@
 """``aramvs bench`` (aramvs.bench.ops): dtype and op checks, a 16-bit cost-volume run."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -39,3 +40,18 @@ class TestBenchOps:
         n = case.H * case.W
         assert r["min_bytes"] == 2 * (n * case.C * case.D + n * case.C * (case.V + 1)) + 4 * n * case.D
         json.dumps(r)
+
+    @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp cannot run on the CPU here")
+    def test_channels_last_rows(self, monkeypatch):
+        seen = []
+        real = ops.OPS["cost_volume"].run
+
+        def spy(inputs, backend):
+            out = real(inputs, backend)
+            seen.append((inputs.get("channels_last"), out.is_contiguous(memory_format=torch.channels_last_3d)))
+            return out
+
+        monkeypatch.setitem(ops.OPS, "cost_volume", dataclasses.replace(ops.OPS["cost_volume"], run=spy))
+        r = ops.measure("cost_volume", "train-stage4", "warp", "cpu", "bfloat16", reps=1, channels_last=True)
+        assert r["channels_last"] is True and r["bwd_ms"] > 0
+        assert seen and all(s == (True, True) for s in seen)

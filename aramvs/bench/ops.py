@@ -24,21 +24,30 @@ from aramvs.bench.registry import OPS
 
 
 def measure(op_name: str, case_name: str, backend: str, device: str, dtype: str = "float32",
-            reps: int = 10, backward: bool = True, seed: int = 0) -> dict:
-    """Time one (op, case, backend): forward, then forward+backward peak and backward time."""
+            reps: int = 10, backward: bool = True, seed: int = 0, channels_last: bool = False) -> dict:
+    """Time one (op, case, backend): forward, then forward+backward peak and backward time.
+
+    ``channels_last``: ops that can return channels-last memory (the cost volume) do, and
+    their backward gets a cotangent in that layout (what the 3D convolutions give back)."""
     spec = OPS[op_name]
     case = spec.cases[case_name]
     dev = torch.device(device)
     dt = getattr(torch, dtype)
     res = {"op": op_name, "case": case_name, "backend": backend, "device": device, "dtype": dtype}
+    make = spec.make_inputs
+    if channels_last and spec.channels_last:
+        res["channels_last"] = True
+
+        def make(*a, _make=spec.make_inputs):
+            return dict(_make(*a), channels_last=True)
     if spec.warm_case is not None:  # load Warp modules / torch kernels outside the measurement
-        w = spec.make_inputs(spec.warm_case, dev, dt, seed, bool(spec.grad_inputs))
+        w = make(spec.warm_case, dev, dt, seed, bool(spec.grad_inputs))
         o = spec.run(w, backend)
         o = [t for t in (o if isinstance(o, tuple) else (o,)) if torch.is_tensor(t) and t.requires_grad]
         if spec.grad_inputs:
             torch.autograd.grad(o, [w[k] for k in spec.grad_inputs], [torch.ones_like(t) for t in o])
         del w, o
-    inputs = spec.make_inputs(case, dev, dt, seed, False)
+    inputs = make(case, dev, dt, seed, False)
     with torch.no_grad():
         with PeakMemory(dev) as pm:
             out = spec.run(inputs, backend)
@@ -48,7 +57,7 @@ def measure(op_name: str, case_name: str, backend: str, device: str, dtype: str 
                                                    warmup=2 if dev.type == "cpu" else 5)
     del inputs
     if backward and spec.grad_inputs:
-        inputs = spec.make_inputs(case, dev, dt, seed, True)
+        inputs = make(case, dev, dt, seed, True)
         wrt = [inputs[k] for k in spec.grad_inputs]
         with PeakMemory(dev) as pm:
             out = spec.run(inputs, backend)
@@ -120,6 +129,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "float32 hypotheses)")
     ap.add_argument("--reps", type=int, default=0, help="repetitions (default 5 CPU, 50 GPU)")
     ap.add_argument("--no-backward", action="store_true", help="time the forward pass only")
+    ap.add_argument("--channels-last", action="store_true",
+                    help="the cost volume in channels_last_3d memory, its cotangent too (as in the model on CUDA)")
     ap.add_argument("--json", default="", help="write the raw rows here")
     ap.add_argument("--one", default="", help=argparse.SUPPRESS)  # op:case:backend, internal
 
@@ -135,7 +146,8 @@ def run(args) -> int:
     reps = args.reps or (5 if args.device == "cpu" else 50)
     if args.one:
         op, case, backend = args.one.split(":")
-        r = measure(op, case, backend, args.device, args.dtype, reps, not args.no_backward)
+        r = measure(op, case, backend, args.device, args.dtype, reps, not args.no_backward,
+                    channels_last=args.channels_last)
         print("RESULT " + json.dumps(r))
         return 0
 
@@ -158,18 +170,21 @@ def run(args) -> int:
                     if args.device == "cpu":
                         env = {} if thr is None else {"OMP_NUM_THREADS": str(thr), "ARAMVS_CPU_THREADS": str(thr)}
                         cmd = ["aramvs.bench.ops", "--one", f"{op}:{case}:{backend}", "--device", "cpu",
-                               "--dtype", args.dtype, "--reps", str(reps)] + (["--no-backward"] if args.no_backward else [])
+                               "--dtype", args.dtype, "--reps", str(reps)] + (["--no-backward"] if args.no_backward else []) \
+                            + (["--channels-last"] if args.channels_last else [])
                         out = run_isolated(cmd, env)
                         r = json.loads(next(l for l in out.splitlines() if l.startswith("RESULT "))[7:])
                     else:
-                        r = measure(op, case, backend, args.device, args.dtype, reps, not args.no_backward)
+                        r = measure(op, case, backend, args.device, args.dtype, reps, not args.no_backward,
+                                    channels_last=args.channels_last)
                     r["threads"] = thr or torch.get_num_threads()
                     rows.append(r)
                     print(f"  {op} {case} {backend} thr={r['threads']}: fwd {r['fwd_ms']:.2f} ms"
                           + (f", bwd {r['bwd_ms']:.2f} ms" if "bwd_ms" in r else ""), file=sys.stderr, flush=True)
     dev = torch.device(args.device)
     bw = copy_bandwidth_gbs(dev) if dev.type == "cuda" else None
-    header = (f"device: {device_name(dev)}; torch {torch.__version__}; dtype {args.dtype}; date {date.today()}"
+    header = (f"device: {device_name(dev)}; torch {torch.__version__}; dtype {args.dtype}"
+              + ("; channels-last" if args.channels_last else "") + f"; date {date.today()}"
               + (f"; measured copy bandwidth {bw:.0f} GB/s" if bw else ""))
     print(table(rows, header, bw))
     if args.json:

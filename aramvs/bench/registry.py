@@ -23,6 +23,7 @@ class OpSpec:
     min_bytes: Callable[[object, torch.dtype], int] | None = None
     warm_case: object = None  # a tiny case run first, so module loads stay out of the numbers
     dtypes: tuple[str, ...] = ("float32", "float64")  # what --dtype may be for this op
+    channels_last: bool = False  # takes channels_last=True (returns channels_last_3d memory)
 
 
 def _cv_run(inputs, backend):
@@ -81,7 +82,7 @@ OPS: dict[str, OpSpec] = {
             case, device=device, dtype=dtype, seed=seed, requires_grad=requires_grad),
         _cv_run, ("ref_feat", "src_feats", "depth"), _cv_bytes,
         cv.CostVolumeCase("warm", 1, 1, 4, 2, 8, 8, per_pixel=True),
-        dtypes=("float32", "float64", "bfloat16", "float16"),
+        dtypes=("float32", "float64", "bfloat16", "float16"), channels_last=True,
     ),
     "adia_hypotheses": OpSpec(
         "adia_hypotheses", _hy_cases("adia"), _hy_make, _adia_run, ("depth", "sigma"), _adia_bytes,
