@@ -109,14 +109,19 @@ class TestARAIMVSNet:
             assert a.abs().sum() > 0
             torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-9)
 
-    @pytest.mark.parametrize("backend", ["warp", "torch"])
-    def test_bf16_autocast_gives_the_unets_a_bf16_volume(self, backend):
+    @pytest.mark.parametrize("backend, layout", [("warp", "vec4"), ("warp", "planar"), ("torch", None)])
+    def test_bf16_autocast_gives_the_unets_a_bf16_volume(self, backend, layout):
         """Under autocast the stages pass the bf16 features to the cost volume as they are:
         each 3D U-Net gets a bf16 volume (float32 arithmetic rounded once), the loss trains."""
+        from aramvs import runtime
         from aramvs.kernels import _launch
 
         if backend == "warp" and not _launch.available("cpu"):
             pytest.skip("Warp is not available on the CPU here")
+        with runtime.override(cv_layout=layout):
+            self._bf16_autocast_run(backend)
+
+    def _bf16_autocast_run(self, backend):
         torch.manual_seed(5)
         images, K, E, dr = _inputs(1, 3, 64, 64, seed=5)
         gt = dr[:, :1, None] * 1.6 + torch.rand(1, 64, 64)
