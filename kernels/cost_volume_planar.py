@@ -14,9 +14,8 @@ system of a GPU:
   sum of squares) in registers. Nothing but the [B, C, D, H, W] output is written.
 * A tap outside the image reads a clamped (in-image) address, and its value is then
   replaced by zero (``wp.where``), never multiplied by a zero weight: a non-finite feature
-  there cannot leak in as 0 * inf = NaN. Where all four taps are inside (almost every
-  sample) that select is skipped. The variance is clamped at zero as in the vec4 layout (no
-  gradient where the clamp is active).
+  there cannot leak in as 0 * inf = NaN. The variance is clamped at zero as in the vec4
+  layout (no gradient where the clamp is active).
 * Features may be float32, float64, bfloat16 or float16 (the type of ``ref``, ``src`` and
   ``out``). Cameras, depths and all arithmetic are in the depth's type (float32 for the
   16-bit features): a bf16 volume under autocast is then the float32 volume rounded once,
@@ -66,9 +65,8 @@ def _taps(sx: Any, sy: Any, H: int, W: int):
     """Flat in-plane offsets of the four taps (clamped) and their bilinear factors.
 
     Returns o00, o10, o01, o11 (offsets y * W + x of the taps, clamped into the image),
-    ax, ay (fractions), kx0, kx1, ky0, ky1 (1 where the tap column / row is inside, else 0)
-    and ``inner`` (1 where all four taps are inside): a tap outside the image reads a
-    clamped pixel whose value :func:`_tap4` then drops.
+    ax, ay (fractions) and kx0, kx1, ky0, ky1 (1 where the tap column / row is inside, else
+    0): a tap outside the image reads a clamped pixel whose value :func:`_in` then drops.
     """
     one = type(sx)(1.0)
     zero = type(sx)(0.0)
@@ -82,14 +80,11 @@ def _taps(sx: Any, sy: Any, H: int, W: int):
     kx1 = wp.where(x0 + 1 < W, one, zero)
     ky0 = wp.where(y0 >= 0, one, zero)
     ky1 = wp.where(y0 + 1 < H, one, zero)
-    inner = 0
-    if x0 >= 0 and x0 + 1 < W and y0 >= 0 and y0 + 1 < H:
-        inner = 1
     xa = wp.max(x0, 0)
     xb = wp.min(x0 + 1, W - 1)
     ya = wp.max(y0, 0) * W
     yb = wp.min(y0 + 1, H - 1) * W
-    return ya + xa, ya + xb, yb + xa, yb + xb, ax, ay, kx0, kx1, ky0, ky1, inner
+    return ya + xa, ya + xb, yb + xa, yb + xb, ax, ay, kx0, kx1, ky0, ky1
 
 
 @wp.func
@@ -100,18 +95,18 @@ def _in(value: Any, kx: Any, ky: Any):
 
 @wp.func
 def _tap4(src: wp.array(dtype=Any), o: int, o00: int, o10: int, o01: int, o11: int,
-          kx0: Any, kx1: Any, ky0: Any, ky1: Any, inner: int):
+          kx0: Any, kx1: Any, ky0: Any, ky1: Any):
     """The four taps of one channel plane at base ``o``, in the accumulation type (that of
-    kx0); taps outside the image are exactly zero (nothing to drop when ``inner``)."""
-    f00 = type(kx0)(src[o + o00])
-    f10 = type(kx0)(src[o + o10])
-    f01 = type(kx0)(src[o + o01])
-    f11 = type(kx0)(src[o + o11])
-    if inner == 0:
-        f00 = _in(f00, kx0, ky0)
-        f10 = _in(f10, kx1, ky0)
-        f01 = _in(f01, kx0, ky1)
-        f11 = _in(f11, kx1, ky1)
+    kx0); taps outside the image are exactly zero.
+
+    The selects stay even where all four taps are inside: skipping them there behind a
+    branch made the stage-2 kernels 1.25x (forward) and 1.6x (backward) slower on an H200
+    (bench/RESULTS.md, twenty-sixth session).
+    """
+    f00 = _in(type(kx0)(src[o + o00]), kx0, ky0)
+    f10 = _in(type(kx0)(src[o + o10]), kx1, ky0)
+    f01 = _in(type(kx0)(src[o + o01]), kx0, ky1)
+    f11 = _in(type(kx0)(src[o + o11]), kx1, ky1)
     return f00, f10, f01, f11
 
 
@@ -143,7 +138,7 @@ def _sum_views(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: 
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1, inner = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
             w00 = (one - ax) * (one - ay)
             w10 = ax * (one - ay)
             w01 = (one - ax) * ay
@@ -151,7 +146,7 @@ def _sum_views(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: 
             base = (row * C + c0) * HW
             for i in range(CHUNK):
                 if c0 + i < C:
-                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1, inner)
+                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1)
                     f = w00 * f00 + w10 * f10 + w01 * f01 + w11 * f11
                     s[i] = s[i] + f
                     q[i] = q[i] + f * f
@@ -270,12 +265,12 @@ def cost_volume_bwd_planar(
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
-            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1, inner = _taps(sx, sy, H, W)
+            o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
             base = (row * C + c0) * HW
             coef = wp.vector(zero, length=CHUNK)
             for i in range(CHUNK):
                 if c0 + i < C:
-                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1, inner)
+                    f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1)
                     top = f00 + (f10 - f00) * ax
                     bot = f01 + (f11 - f01) * ax
                     f = top + (bot - top) * ay
