@@ -19,24 +19,8 @@
 #    (Firecracker machines only; gVisor has no counters) -> $OUT/ncu_stage2.txt.
 # Logs in $OUT/cv_sweep.log; the summary is printed last.
 set -uo pipefail
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-out=${OUT:-/tmp/out}
-mkdir -p "$out"
-log=$out/cv_sweep.log
-sum=$out/cv_sweep_summary.txt
-: > "$sum"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$sum"
-python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__)" 2>&1 | tail -1 | tee -a "$sum"
-git log -1 --format='commit %h %s' 2>/dev/null | cut -c1-100 | tee -a "$sum"
-step() {  # step LIMIT NAME CMD...
-  local limit=$1 name=$2; shift 2
-  echo "=== $name: $*" >> "$log"
-  local t0; t0=$(date +%s%N)
-  timeout "$limit" "$@" >> "$log" 2>&1
-  local rc=$?
-  echo "$name: exit $rc, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
-  return $rc
-}
+NAME=cv_sweep
+source bench/gpu_common.sh
 reps=${REPS:-30}
 # a feature type, with "-cl" the volume and its cotangent channels-last (as in the model)
 for v in ${DTYPES:-float32 bfloat16-cl}; do

@@ -20,23 +20,8 @@
 # Logs in $OUT/warp_bench.log; the summary is printed last.
 set -uo pipefail
 scene=${1:-}
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-out=${OUT:-/tmp/out}
-mkdir -p "$out"
-log=$out/warp_bench.log
-sum=$out/warp_bench_summary.txt
-: > "$sum"
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee -a "$sum"
-python3 -c "import torch, warp; print('torch', torch.__version__, 'warp', warp.__version__)" 2>&1 | tail -1 | tee -a "$sum"
-step() {  # step LIMIT NAME CMD...
-  local limit=$1 name=$2; shift 2
-  echo "=== $name: $*" >> "$log"
-  local t0; t0=$(date +%s%N)
-  timeout "$limit" "$@" >> "$log" 2>&1
-  local rc=$?
-  echo "$name: exit $rc, $(( ($(date +%s%N) - t0) / 1000000 )) ms" | tee -a "$sum"
-  return $rc
-}
+NAME=warp_bench
+source bench/gpu_common.sh
 step "${T_PIPE:-240}" pipeline python3 -m bench.bench_pipeline --device cuda --amp off,bf16 --train-batch 4 \
   --reps 10 --json "$out/pipeline.json"
 step "${T_TNT:-120}" pipeline_tnt python3 -m bench.bench_pipeline --device cuda --amp bf16 --train '' \
