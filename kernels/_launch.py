@@ -7,9 +7,10 @@
 * Every kernel launched here has its concrete overloads declared per tensor dtype
   (:func:`declare`) when its module is imported; :func:`launch` picks the one of ``like``'s
   dtype. Warp then neither infers a generic kernel's signature from the arguments nor builds
-  ``wp.array`` objects at each call: on the 2-core CPU one launch of a small kernel with
-  seven arrays cost 190 us with a generic kernel and ``wp.array`` views, 66 us this way
-  (bench/RESULTS.md, "launch overhead"), and the small ops' backward passes are mostly that.
+  ``wp.array`` objects at each call: one launch of a small kernel with seven arrays cost
+  414 us with a generic kernel and ``wp.array`` views on the 2-core CPU, 66 us this way (on
+  an H200 machine's host 156 against 54 us; bench/launch_overhead.py, bench/RESULTS.md),
+  and the small ops' backward passes are mostly such host time.
   A descriptor holds no reference to its tensor: the caller keeps the tensor alive until
   the launch is enqueued (on CUDA the launch goes on torch's stream, whose allocator keeps
   freed memory from other streams' use).

@@ -53,10 +53,11 @@ from .cost_volume import _clamp0, _inside, _project
 # The backward is hand-written (above): no adjoint code (half the build time).
 wp.set_module_options({"enable_backward": False})
 
-# Channels per thread (compile-time: the accumulators are unrolled into registers). 8 is
-# a first choice that has not been swept on a GPU yet: the runtime configuration's cv_chunk
+# Channels per thread (compile-time: the accumulators are unrolled into registers). 8 was
+# the fastest of 8, 16 and 32 at every DTU case on an H200, forward and backward, float32
+# and bf16 (bench/RESULTS.md, twenty-sixth session): the runtime configuration's cv_chunk
 # (ARAMVS_CV_CHUNK: 4, 8, 16 or 32) selects another when this module loads, for tuning runs
-# (bench/gpu_session.sh with CHUNKS="4 16").
+# (bench/gpu_cv_sweep.sh).
 CHUNK = runtime().cv_chunk
 
 

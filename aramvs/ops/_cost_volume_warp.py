@@ -260,9 +260,8 @@ def _setup_context(ctx, inputs, output):
 def _backward(ctx, grad):
     ref_feat, src_feats, rel, depth = ctx.saved_tensors
     want_ref, want_src, _, want_depth = ctx.needs_input_grad[:4]
-    if ctx.layout != "planar" or not grad.permute(0, 2, 3, 4, 1).is_contiguous():
-        grad = grad.contiguous()  # the planar kernel also reads a channels-last-3d gradient as it is
-    # outside torch.compile, on plain tensors, the implementation is called directly (no
+    # the backward implementations take the gradient in any layout (the planar kernel reads
+    # a channels-last-3d one as it is); outside torch.compile, on plain tensors, the implementation is called directly (no
     # second custom-op dispatch)
     direct = direct_backward(grad, ref_feat, src_feats, rel, depth)
     backward = _cost_volume_backward_impl if direct else torch.ops.aramvs.cost_volume_backward
