@@ -100,9 +100,11 @@ def _tap4(src: wp.array(dtype=Any), o: int, o00: int, o10: int, o01: int, o11: i
     """The four taps of one channel plane at base ``o``, in the accumulation type (that of
     kx0); taps outside the image are exactly zero.
 
-    The selects stay even where all four taps are inside: skipping them there behind a
-    branch made the stage-2 kernels 1.25x (forward) and 1.6x (backward) slower on an H200
-    (bench/RESULTS.md, twenty-sixth session).
+    The selects stay even where all four taps are inside. Kernels that skipped them there
+    behind a branch (with this session's other changes: 16-bit reads, channels-last index)
+    ran stage 2 1.25x slower forward and 1.6x backward than the kernels before them on an
+    H200 (bench/RESULTS.md, twenty-sixth session); the branch is the likely cause, not
+    isolated, and these kernels without it have not run on a GPU yet.
     """
     f00 = _in(type(kx0)(src[o + o00]), kx0, ky0)
     f10 = _in(type(kx0)(src[o + o10]), kx1, ky0)
