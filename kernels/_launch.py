@@ -11,9 +11,8 @@
   414 us with a generic kernel and ``wp.array`` views on the 2-core CPU, 66 us this way (on
   an H200 machine's host 156 against 54 us; bench/launch_overhead.py, bench/RESULTS.md),
   and the small ops' backward passes are mostly such host time.
-  A descriptor holds no reference to its tensor: the caller keeps the tensor alive until
-  the launch is enqueued (on CUDA the launch goes on torch's stream, whose allocator keeps
-  freed memory from other streams' use).
+  Warp's descriptor keeps a reference to its (detached) tensor, so the memory stays
+  alive while the descriptor is held.
 * CUDA launches go on torch's current stream so that torch and Warp work never race.
 * Warp's CPU backend runs a launch on one thread; :func:`run_tiles` runs independent tiles
   of one job from a small thread pool (ctypes releases the GIL during a launch), so both
@@ -151,7 +150,7 @@ def view(t: torch.Tensor | None, shape: Sequence[int] | None = None, dtype=None,
     """Zero-copy Warp array descriptor of a contiguous tensor (optionally reshaped, <= 4
     dims; ``dtype``: a Warp element type such as a vector, else the tensor's own;
     ``strided``: any strides allowed, for a kernel that writes a permuted layout), for
-    :func:`launch`. It does not keep ``t`` alive."""
+    :func:`launch`; it holds a reference to ``t``'s storage."""
     if t is None:
         return None
     wp = warp()
