@@ -112,17 +112,20 @@ def wp_device_name(device: torch.device) -> str:
     return "cpu"
 
 
-def wp_dtype(dtype: torch.dtype):
+def _float_pairs():
     wp = warp()
-    return {torch.float32: wp.float32, torch.float64: wp.float64, torch.bfloat16: wp.bfloat16,
-            torch.float16: wp.float16}[dtype]
+    return ((torch.float32, wp.float32), (torch.float64, wp.float64), (torch.bfloat16, wp.bfloat16),
+            (torch.float16, wp.float16))
+
+
+def wp_dtype(dtype: torch.dtype):
+    """The Warp scalar type of a torch float dtype."""
+    return dict(_float_pairs())[dtype]
 
 
 def torch_dtype(dtype) -> torch.dtype:
     """The torch dtype of a Warp scalar type (float16, bfloat16, float32, float64)."""
-    wp = warp()
-    return {wp.float32: torch.float32, wp.float64: torch.float64, wp.bfloat16: torch.bfloat16,
-            wp.float16: torch.float16}[dtype]
+    return {w: t for t, w in _float_pairs()}[dtype]
 
 
 def declare(kernel, dtype, arg_types: dict):
