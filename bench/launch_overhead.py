@@ -2,7 +2,7 @@
 
     python -m bench.launch_overhead [--device cpu|cuda] [--reps 500]
 
-1. One launch of ``regression_bwd`` (seven arrays, 64 pixels) three ways: the generic kernel
+1. One launch of ``regression_bwd`` (eight arrays, 8 planes x 64 pixels) three ways: the generic kernel
    with ``wp.array`` views (what kernels/_launch.py did before 2026-12-24), the declared
    overload with ``wp.array`` views, and the declared overload with array descriptors
    (``return_ctype=True``, what it does now). Each row includes building the views.
@@ -48,6 +48,7 @@ def launch_rows(device: torch.device, reps: int) -> list[tuple[str, float]]:
     f = dict(dtype=torch.float32, device=device)
     prob, hyp = torch.rand(B, D, n, **f), torch.rand(B, D, n, **f)
     dep, gd, gs = torch.rand(B, n, **f), torch.rand(B, n, **f), torch.rand(B, n, **f)
+    aux = torch.rand(B, 2, n, **f)
     gp, gh = torch.empty_like(prob), torch.empty_like(hyp)
     dev = _launch.wp_device(prob)
     _launch.preload(k.regression_bwd, dev)
@@ -56,9 +57,9 @@ def launch_rows(device: torch.device, reps: int) -> list[tuple[str, float]]:
     scalars = [wp.float32(1.5), wp.float32(1e-8), 0, 1, 1]
 
     def run(kernel, ctype):
-        a = [wp.from_torch(t, requires_grad=False, return_ctype=ctype) for t in (prob, hyp, dep, gd, gs)]
+        a = [wp.from_torch(t, requires_grad=False, return_ctype=ctype) for t in (prob, hyp, dep, aux, gd, gs)]
         o = [wp.from_torch(t, requires_grad=False, return_ctype=ctype) for t in (gp, gh)]
-        wp.launch(kernel, dim=(B, n), inputs=a + scalars, outputs=o, device=dev, stream=stream)
+        wp.launch(kernel, dim=(B, D, n), inputs=a + scalars, outputs=o, device=dev, stream=stream)
 
     return [
         ("launch: generic kernel, wp.array views (before)", _per_call_us(lambda: run(k.regression_bwd, False), reps,

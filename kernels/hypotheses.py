@@ -1,14 +1,18 @@
 """ADIA depth hypotheses and the fused depth regression (forward and hand-written backward).
 
 Both ops are per pixel: one thread owns one pixel (b, p), p = y * W + x, and loops over the
-D planes, so nothing but the outputs is written and no atomics are needed. Layouts (Warp
+D planes, so nothing but the outputs is written and no atomics are needed. The one exception
+is the regression's backward, one thread per (b, plane, pixel) on ``dim = (B, D, n)``: the
+forward leaves it the two per-pixel sums it needs (``aux``), so it has no loop. Layouts (Warp
 arrays have at most 4 dims, and these kernels only need 3):
 
     per-pixel maps   [B, H * W]       (depth, sigma, confidence and their gradients)
     per-plane maps   [B, D, H * W]    (hypotheses, probabilities and their gradients)
+    regression aux   [B, 2, H * W]    (var and r of each pixel, see ``regression_fwd``)
 
-Every kernel takes a pixel offset ``p0`` and is launched on ``dim = (B, n)``, so CPU launches
-can be tiled over disjoint pixel ranges [p0, p0 + n) from several threads.
+Every kernel takes a pixel offset ``p0`` and is launched on ``dim = (B, n)`` (the regression's
+backward: ``(B, D, n)``), so CPU launches can be tiled over disjoint pixel ranges
+[p0, p0 + n) from several threads.
 
 ADIA's softmax costs one ``exp`` per pixel, not per plane: z is affine in the plane index i
 (paper form) or in |i - (D-1)/2| (authors' form), so every weight exp(z_i - max z) is an
@@ -255,11 +259,18 @@ def regression_fwd(
     sigma_scale: Any,
     var_floor: Any,
     p0: int,
+    want_aux: int,
     depth: wp.array2d(dtype=Any),
     sigma: wp.array2d(dtype=Any),
     conf: wp.array2d(dtype=Any),
+    aux: wp.array3d(dtype=Any),
 ):
-    """Soft-argmin depth, scaled standard deviation and 4-plane confidence of one pixel."""
+    """Soft-argmin depth, scaled standard deviation and 4-plane confidence of one pixel.
+
+    With ``want_aux`` (training) also what the backward needs of the pixel, so that it need
+    not loop over the planes: aux[b, 0, p] = var = sum P e^2 (before the floor) and
+    aux[b, 1, p] = r = sum P e, e_j = d_j - mu.
+    """
     b, t = wp.tid()
     p = p0 + t
     D = prob.shape[1]
@@ -286,17 +297,25 @@ def regression_fwd(
     eidx = k0 + k1
     v0 = zero
     v1 = zero
+    r0 = zero
+    r1 = zero
     j = int(0)
     while j + 1 < D:
-        e0 = hyp[b, j, p] - mu
-        e1 = hyp[b, j + 1, p] - mu
-        v0 += prob[b, j, p] * e0 * e0
-        v1 += prob[b, j + 1, p] * e1 * e1
+        pe0 = prob[b, j, p] * (hyp[b, j, p] - mu)
+        pe1 = prob[b, j + 1, p] * (hyp[b, j + 1, p] - mu)
+        v0 += pe0 * (hyp[b, j, p] - mu)
+        v1 += pe1 * (hyp[b, j + 1, p] - mu)
+        r0 += pe0
+        r1 += pe1
         j += 2
     if j < D:
-        e0 = hyp[b, j, p] - mu
-        v0 += prob[b, j, p] * e0 * e0
+        pe0 = prob[b, j, p] * (hyp[b, j, p] - mu)
+        v0 += pe0 * (hyp[b, j, p] - mu)
+        r0 += pe0
     var = v0 + v1
+    if want_aux != 0:
+        aux[b, 0, p] = var
+        aux[b, 1, p] = r0 + r1
     if var < var_floor:
         var = var_floor
     depth[b, p] = mu
@@ -315,6 +334,7 @@ def regression_bwd(
     prob: wp.array3d(dtype=Any),
     hyp: wp.array3d(dtype=Any),
     depth: wp.array2d(dtype=Any),
+    aux: wp.array3d(dtype=Any),
     grad_depth: wp.array2d(dtype=Any),
     grad_sigma: wp.array2d(dtype=Any),
     sigma_scale: Any,
@@ -327,36 +347,29 @@ def regression_bwd(
 ):
     """Gradients w.r.t. prob and hypotheses (written, not accumulated) of both outputs.
 
-    ``depth`` is the forward's mu = sum P d. With e_j = d_j - mu, var = sum P e^2 and
-    r = sum P e (zero only if P sums to one, so it is kept):
+    One thread per (b, plane j, pixel), launched on ``dim = (B, D, n)``: no loop over the
+    planes (the per-pixel kernels' serial loop left a GPU mostly idle at the training sizes,
+    20 k pixels). ``depth`` is the forward's mu = sum P d and ``aux`` its var = sum P e^2 and
+    r = sum P e (e_j = d_j - mu; r is zero only if P sums to one, so it is kept):
         g_var = g_sigma * sigma_scale / (2 sqrt(var))   (zero below the floor)
         g_mu  = g_depth - 2 g_var r
         d/dP_j = g_mu d_j + g_var e_j^2,   d/dd_j = g_mu P_j + 2 g_var P_j e_j.
     """
-    b, t = wp.tid()
+    b, j, t = wp.tid()
     p = p0 + t
-    D = prob.shape[1]
     mu = depth[b, p]
-    zero = mu * type(mu)(0.0)
-    var = zero
-    r = zero
-    for j in range(D):
-        P = prob[b, j, p]
-        e = hyp[b, j, p] - mu
-        var += P * e * e
-        r += P * e
-    g_var = zero
+    var = aux[b, 0, p]
+    two = type(mu)(2.0)
+    g_var = mu * type(mu)(0.0)
     if not (var < var_floor):
-        g_var = grad_sigma[b, p] * sigma_scale / (type(mu)(2.0) * wp.sqrt(var))
-    g_mu = grad_depth[b, p] - type(mu)(2.0) * g_var * r
-    for j in range(D):
-        P = prob[b, j, p]
-        d = hyp[b, j, p]
-        e = d - mu
-        if want_prob != 0:
-            grad_prob[b, j, p] = g_mu * d + g_var * e * e
-        if want_hyp != 0:
-            grad_hyp[b, j, p] = g_mu * P + type(mu)(2.0) * g_var * P * e
+        g_var = grad_sigma[b, p] * sigma_scale / (two * wp.sqrt(var))
+    g_mu = grad_depth[b, p] - two * g_var * aux[b, 1, p]
+    d = hyp[b, j, p]
+    e = d - mu
+    if want_prob != 0:
+        grad_prob[b, j, p] = g_mu * d + g_var * e * e
+    if want_hyp != 0:
+        grad_hyp[b, j, p] = (g_mu + two * g_var * e) * prob[b, j, p]
 
 
 def _declare_overloads() -> None:
@@ -367,8 +380,8 @@ def _declare_overloads() -> None:
         _launch.declare(adia_bwd, dt, {"depth": a2, "sigma": a2, "grad_out": a3, "sigma_floor": dt,
                                        "grad_depth": a2, "grad_sigma": a2})
         _launch.declare(regression_fwd, dt, {"prob": a3, "hyp": a3, "sigma_scale": dt, "var_floor": dt,
-                                             "depth": a2, "sigma": a2, "conf": a2})
-        _launch.declare(regression_bwd, dt, {"prob": a3, "hyp": a3, "depth": a2, "grad_depth": a2,
+                                             "depth": a2, "sigma": a2, "conf": a2, "aux": a3})
+        _launch.declare(regression_bwd, dt, {"prob": a3, "hyp": a3, "depth": a2, "aux": a3, "grad_depth": a2,
                                              "grad_sigma": a2, "sigma_scale": dt, "var_floor": dt,
                                              "grad_prob": a3, "grad_hyp": a3})
 

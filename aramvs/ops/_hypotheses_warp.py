@@ -5,8 +5,10 @@ The Warp paths are registered with torch as the custom ops ``aramvs::adia_hypoth
 fake and autograd registrations, so they trace under torch.compile). Outside torch.compile,
 on plain tensors, the autograd formulas call the backward implementations directly: the
 same functions, without a second trip through the custom-op dispatcher (~0.1 ms a call on
-the 2-core CPU, as much as the launch itself). Every kernel of ``kernels/hypotheses.py`` is
-per pixel; CPU launches are tiled over disjoint pixel ranges.
+the 2-core CPU, as much as the launch itself). CPU launches of the kernels of
+``kernels/hypotheses.py`` are tiled over disjoint pixel ranges. The regression's custom op
+returns a fourth tensor, the per-pixel sums its backward reads (the public function drops
+it; inference does not compute it).
 Inputs arrive checked and contiguous from :mod:`aramvs.ops.hypotheses`.
 """
 from __future__ import annotations
@@ -31,8 +33,8 @@ def adia_hypotheses(depth: torch.Tensor, sigma: torch.Tensor, num_planes: int, z
 def depth_regression(prob: torch.Tensor, hyp: torch.Tensor, sigma_scale: float):
     """(depth, sigma, confidence), each [B, H, W], through the registered custom op."""
     if direct_call(prob, hyp):
-        return _regression_forward(prob, hyp, sigma_scale)
-    return torch.ops.aramvs.depth_regression(prob, hyp, sigma_scale)
+        return _regression_forward(prob, hyp, sigma_scale, False)[:3]
+    return torch.ops.aramvs.depth_regression(prob, hyp, sigma_scale)[:3]
 
 
 def _tiled(like: torch.Tensor, n_pixels: int, fn) -> None:
@@ -119,22 +121,28 @@ def _adia_autograd(ctx, grad):
 _adia_op.register_autograd(_adia_autograd, setup_context=_adia_setup_context)
 
 
-def _regression_forward(prob, hyp, sigma_scale):
+def _regression_forward(prob, hyp, sigma_scale, want_aux: bool = True):
+    """(depth, sigma, conf, aux): aux [B, 2, H, W] holds the per-pixel sums the backward reads
+    (var and r, see ``kernels/hypotheses.regression_fwd``); without ``want_aux`` (inference)
+    it is empty and not written."""
     from aramvs.kernels import _launch
     from aramvs.kernels import hypotheses as k
 
     B, D, H, W = prob.shape
     n = H * W
     depth, sigma, conf = (prob.new_empty(B, H, W) for _ in range(3))
+    aux = prob.new_empty(B, 2, H, W) if want_aux else prob.new_empty(0)
     a = [_launch.view(prob, (B, D, n)), _launch.view(hyp, (B, D, n)),
          _launch.scalar(sigma_scale, prob.dtype), _launch.scalar(_ref.VAR_FLOOR, prob.dtype)]
     outs = [_launch.view(t, (B, n)) for t in (depth, sigma, conf)]
+    # an aux not wanted is a 1-element stand-in that the kernel never writes
+    outs.append(_launch.view(aux, (B, 2, n)) if want_aux else _launch.view(prob.new_empty(1), (1, 1, 1)))
     _tiled(prob, n, lambda lo, hi: _launch.launch(
-        k.regression_fwd, (B, hi - lo), a + [lo], like=prob, outputs=outs))
-    return depth, sigma, conf
+        k.regression_fwd, (B, hi - lo), a + [lo, int(want_aux)], like=prob, outputs=outs))
+    return depth, sigma, conf, aux
 
 
-def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, sigma_scale, want_prob, want_hyp):
+def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_scale, want_prob, want_hyp):
     from aramvs.kernels import _launch
     from aramvs.kernels import hypotheses as k
 
@@ -143,58 +151,58 @@ def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, sigma_scale, 
     g_prob = torch.empty_like(prob) if want_prob else prob.new_empty(0)
     g_hyp = torch.empty_like(hyp) if want_hyp else hyp.new_empty(0)
     a = [_launch.view(prob, (B, D, n)), _launch.view(hyp, (B, D, n)), _launch.view(depth, (B, n)),
-         _launch.view(grad_depth, (B, n)), _launch.view(grad_sigma, (B, n)),
+         _launch.view(aux, (B, 2, n)), _launch.view(grad_depth, (B, n)), _launch.view(grad_sigma, (B, n)),
          _launch.scalar(sigma_scale, prob.dtype), _launch.scalar(_ref.VAR_FLOOR, prob.dtype)]
     # an unwanted gradient gets a 1-element stand-in that the kernel never writes
     stand_in = prob.new_empty(1)
     outs = [_launch.view(g if g.numel() else stand_in, (B, D, n) if g.numel() else (1, 1, 1))
             for g in (g_prob, g_hyp)]
     _tiled(prob, n, lambda lo, hi: _launch.launch(
-        k.regression_bwd, (B, hi - lo), a + [lo, int(want_prob), int(want_hyp)], like=prob, outputs=outs))
+        k.regression_bwd, (B, D, hi - lo), a + [lo, int(want_prob), int(want_hyp)], like=prob, outputs=outs))
     return g_prob, g_hyp
 
 
 @torch.library.custom_op("aramvs::depth_regression", mutates_args=())
 def _regression_op(prob: torch.Tensor, hypotheses: torch.Tensor,
-                   sigma_scale: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                   sigma_scale: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     return _regression_forward(prob, hypotheses, sigma_scale)
 
 
 @_regression_op.register_fake
 def _(prob, hypotheses, sigma_scale):
     B, _, H, W = prob.shape
-    return prob.new_empty(B, H, W), prob.new_empty(B, H, W), prob.new_empty(B, H, W)
+    return prob.new_empty(B, H, W), prob.new_empty(B, H, W), prob.new_empty(B, H, W), prob.new_empty(B, 2, H, W)
 
 
 @torch.library.custom_op("aramvs::depth_regression_backward", mutates_args=())
 def _regression_backward_op(grad_depth: torch.Tensor, grad_sigma: torch.Tensor, prob: torch.Tensor,
-                            hypotheses: torch.Tensor, depth: torch.Tensor, sigma_scale: float,
+                            hypotheses: torch.Tensor, depth: torch.Tensor, aux: torch.Tensor, sigma_scale: float,
                             want_prob: bool, want_hyp: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    return _regression_backward(grad_depth, grad_sigma, prob, hypotheses, depth, sigma_scale,
+    return _regression_backward(grad_depth, grad_sigma, prob, hypotheses, depth, aux, sigma_scale,
                                 want_prob, want_hyp)
 
 
 @_regression_backward_op.register_fake
-def _(grad_depth, grad_sigma, prob, hypotheses, depth, sigma_scale, want_prob, want_hyp):
+def _(grad_depth, grad_sigma, prob, hypotheses, depth, aux, sigma_scale, want_prob, want_hyp):
     return (torch.empty_like(prob) if want_prob else prob.new_empty(0),
             torch.empty_like(hypotheses) if want_hyp else hypotheses.new_empty(0))
 
 
 def _regression_setup_context(ctx, inputs, output):
     prob, hyp, sigma_scale = inputs
-    ctx.save_for_backward(prob, hyp, output[0])
+    ctx.save_for_backward(prob, hyp, output[0], output[3])
     ctx.sigma_scale = sigma_scale
-    ctx.mark_non_differentiable(output[2])
+    ctx.mark_non_differentiable(output[2], output[3])
 
 
-def _regression_autograd(ctx, grad_depth, grad_sigma, _grad_conf):
-    prob, hyp, depth = ctx.saved_tensors
+def _regression_autograd(ctx, grad_depth, grad_sigma, _grad_conf, _grad_aux):
+    prob, hyp, depth, aux = ctx.saved_tensors
     want_prob, want_hyp = (bool(w) for w in ctx.needs_input_grad[:2])
     grad_depth = torch.zeros_like(depth) if grad_depth is None else grad_depth.contiguous()
     grad_sigma = torch.zeros_like(depth) if grad_sigma is None else grad_sigma.contiguous()
-    direct = direct_backward(grad_depth, grad_sigma, prob, hyp, depth)
+    direct = direct_backward(grad_depth, grad_sigma, prob, hyp, depth, aux)
     backward = _regression_backward if direct else torch.ops.aramvs.depth_regression_backward
-    g_prob, g_hyp = backward(grad_depth, grad_sigma, prob, hyp, depth, ctx.sigma_scale, want_prob, want_hyp)
+    g_prob, g_hyp = backward(grad_depth, grad_sigma, prob, hyp, depth, aux, ctx.sigma_scale, want_prob, want_hyp)
     return g_prob if want_prob else None, g_hyp if want_hyp else None, None
 
 
