@@ -2,8 +2,9 @@
 
 Both ops are per pixel: one thread owns one pixel (b, p), p = y * W + x, and loops over the
 D planes, so nothing but the outputs is written and no atomics are needed. The one exception
-is the regression's backward, one thread per (b, plane, pixel) on ``dim = (B, D, n)``: the
-forward leaves it the two per-pixel sums it needs (``aux``), so it has no loop. Layouts (Warp
+is the regression's GPU backward, one thread per (b, plane, pixel) on ``dim = (B, D, n)``:
+the forward leaves it the two per-pixel sums it needs (``aux``), so it has no loop (its CPU
+twin ``regression_bwd_pixel`` keeps a thread per pixel). Layouts (Warp
 arrays have at most 4 dims, and these kernels only need 3):
 
     per-pixel maps   [B, H * W]       (depth, sigma, confidence and their gradients)
@@ -329,6 +330,32 @@ def regression_fwd(
     conf[b, p] = c
 
 
+@wp.func
+def _regression_coefs(depth: wp.array2d(dtype=Any), aux: wp.array3d(dtype=Any), grad_depth: wp.array2d(dtype=Any),
+                      grad_sigma: wp.array2d(dtype=Any), sigma_scale: Any, var_floor: Any, b: int, p: int):
+    """(mu, g_mu, g_var) of pixel (b, p), from the forward's mu and aux (var, r)."""
+    mu = depth[b, p]
+    var = aux[b, 0, p]
+    two = type(mu)(2.0)
+    g_var = mu * type(mu)(0.0)
+    if not (var < var_floor):
+        g_var = grad_sigma[b, p] * sigma_scale / (two * wp.sqrt(var))
+    return mu, grad_depth[b, p] - two * g_var * aux[b, 1, p], g_var
+
+
+@wp.func
+def _regression_plane(prob: wp.array3d(dtype=Any), hyp: wp.array3d(dtype=Any), b: int, j: int, p: int,
+                      mu: Any, g_mu: Any, g_var: Any, want_prob: int, want_hyp: int,
+                      grad_prob: wp.array3d(dtype=Any), grad_hyp: wp.array3d(dtype=Any)):
+    """Writes plane j's gradients of pixel (b, p)."""
+    d = hyp[b, j, p]
+    e = d - mu
+    if want_prob != 0:
+        grad_prob[b, j, p] = g_mu * d + g_var * e * e
+    if want_hyp != 0:
+        grad_hyp[b, j, p] = (g_mu + type(mu)(2.0) * g_var * e) * prob[b, j, p]
+
+
 @wp.kernel(enable_backward=False)
 def regression_bwd(
     prob: wp.array3d(dtype=Any),
@@ -347,8 +374,8 @@ def regression_bwd(
 ):
     """Gradients w.r.t. prob and hypotheses (written, not accumulated) of both outputs.
 
-    One thread per (b, plane j, pixel), launched on ``dim = (B, D, n)``: no loop over the
-    planes (the per-pixel kernels' serial loop left a GPU mostly idle at the training sizes,
+    One thread per (b, plane j, pixel), launched on ``dim = (B, D, n)`` (the GPU kernel: a
+    thread per pixel looping over the planes left a GPU mostly idle at the training sizes,
     20 k pixels). ``depth`` is the forward's mu = sum P d and ``aux`` its var = sum P e^2 and
     r = sum P e (e_j = d_j - mu; r is zero only if P sums to one, so it is kept):
         g_var = g_sigma * sigma_scale / (2 sqrt(var))   (zero below the floor)
@@ -357,19 +384,34 @@ def regression_bwd(
     """
     b, j, t = wp.tid()
     p = p0 + t
-    mu = depth[b, p]
-    var = aux[b, 0, p]
-    two = type(mu)(2.0)
-    g_var = mu * type(mu)(0.0)
-    if not (var < var_floor):
-        g_var = grad_sigma[b, p] * sigma_scale / (two * wp.sqrt(var))
-    g_mu = grad_depth[b, p] - two * g_var * aux[b, 1, p]
-    d = hyp[b, j, p]
-    e = d - mu
-    if want_prob != 0:
-        grad_prob[b, j, p] = g_mu * d + g_var * e * e
-    if want_hyp != 0:
-        grad_hyp[b, j, p] = (g_mu + two * g_var * e) * prob[b, j, p]
+    mu, g_mu, g_var = _regression_coefs(depth, aux, grad_depth, grad_sigma, sigma_scale, var_floor, b, p)
+    _regression_plane(prob, hyp, b, j, p, mu, g_mu, g_var, want_prob, want_hyp, grad_prob, grad_hyp)
+
+
+@wp.kernel(enable_backward=False)
+def regression_bwd_pixel(
+    prob: wp.array3d(dtype=Any),
+    hyp: wp.array3d(dtype=Any),
+    depth: wp.array2d(dtype=Any),
+    aux: wp.array3d(dtype=Any),
+    grad_depth: wp.array2d(dtype=Any),
+    grad_sigma: wp.array2d(dtype=Any),
+    sigma_scale: Any,
+    var_floor: Any,
+    p0: int,
+    want_prob: int,
+    want_hyp: int,
+    grad_prob: wp.array3d(dtype=Any),
+    grad_hyp: wp.array3d(dtype=Any),
+):
+    """:func:`regression_bwd` with one thread per pixel looping over the planes, on
+    ``dim = (B, n)``: the CPU kernel (a thread per plane and pixel cost 4x more there, the
+    per-thread overhead of Warp's CPU launches; bench/RESULTS.md)."""
+    b, t = wp.tid()
+    p = p0 + t
+    mu, g_mu, g_var = _regression_coefs(depth, aux, grad_depth, grad_sigma, sigma_scale, var_floor, b, p)
+    for j in range(prob.shape[1]):
+        _regression_plane(prob, hyp, b, j, p, mu, g_mu, g_var, want_prob, want_hyp, grad_prob, grad_hyp)
 
 
 def _declare_overloads() -> None:
@@ -381,9 +423,10 @@ def _declare_overloads() -> None:
                                        "grad_depth": a2, "grad_sigma": a2})
         _launch.declare(regression_fwd, dt, {"prob": a3, "hyp": a3, "sigma_scale": dt, "var_floor": dt,
                                              "depth": a2, "sigma": a2, "conf": a2, "aux": a3})
-        _launch.declare(regression_bwd, dt, {"prob": a3, "hyp": a3, "depth": a2, "aux": a3, "grad_depth": a2,
-                                             "grad_sigma": a2, "sigma_scale": dt, "var_floor": dt,
-                                             "grad_prob": a3, "grad_hyp": a3})
+        for kernel in (regression_bwd, regression_bwd_pixel):
+            _launch.declare(kernel, dt, {"prob": a3, "hyp": a3, "depth": a2, "aux": a3, "grad_depth": a2,
+                                         "grad_sigma": a2, "sigma_scale": dt, "var_floor": dt,
+                                         "grad_prob": a3, "grad_hyp": a3})
 
 
 _declare_overloads()

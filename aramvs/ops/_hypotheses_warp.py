@@ -20,6 +20,10 @@ from aramvs.ops._backend import direct_backward, direct_call
 
 # Fewer pixels than this per CPU tile are not worth a thread of their own.
 MIN_TILE_PIXELS = 4096
+# The regression's backward kernel: a thread per (pixel, plane) (True), per pixel (False), or
+# None: per plane on CUDA, per pixel on the CPU, the faster one on each (bench/RESULTS.md).
+# Tests set True to run the GPU kernel on the CPU.
+REGRESSION_BWD_PER_PLANE: bool | None = None
 
 
 def adia_hypotheses(depth: torch.Tensor, sigma: torch.Tensor, num_planes: int, zscore: bool,
@@ -143,6 +147,8 @@ def _regression_forward(prob, hyp, sigma_scale, want_aux: bool = True):
 
 
 def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_scale, want_prob, want_hyp):
+    """Gradients w.r.t. prob and hypotheses, by ``regression_bwd`` (a thread per pixel and
+    plane) or ``regression_bwd_pixel`` (a thread per pixel), see REGRESSION_BWD_PER_PLANE."""
     from aramvs.kernels import _launch
     from aramvs.kernels import hypotheses as k
 
@@ -157,8 +163,13 @@ def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_sc
     stand_in = prob.new_empty(1)
     outs = [_launch.view(g if g.numel() else stand_in, (B, D, n) if g.numel() else (1, 1, 1))
             for g in (g_prob, g_hyp)]
+    per_plane = REGRESSION_BWD_PER_PLANE
+    if per_plane is None:
+        per_plane = prob.device.type == "cuda"
+    kernel = k.regression_bwd if per_plane else k.regression_bwd_pixel
     _tiled(prob, n, lambda lo, hi: _launch.launch(
-        k.regression_bwd, (B, D, hi - lo), a + [lo, int(want_prob), int(want_hyp)], like=prob, outputs=outs))
+        kernel, (B, D, hi - lo) if per_plane else (B, hi - lo), a + [lo, int(want_prob), int(want_hyp)],
+        like=prob, outputs=outs))
     return g_prob, g_hyp
 
 

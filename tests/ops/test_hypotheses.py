@@ -226,12 +226,21 @@ def _near_integer_index(prob, tol=1e-4):
     return (e - e.round()).abs() < tol
 
 
+@pytest.fixture(params=["default", "per_plane"])
+def regression_bwd_kernel(request, monkeypatch):
+    """Each Warp regression test runs with the device's default backward kernel (on the CPU
+    the per-pixel one) and with the per-(pixel, plane) kernel that CUDA uses."""
+    if request.param == "per_plane":
+        monkeypatch.setattr(_hypotheses_warp, "REGRESSION_BWD_PER_PLANE", True)
+    return request.param
+
+
 class TestDepthRegression:
     @pytest.mark.parametrize("dtype", DTYPES)
     @pytest.mark.parametrize("size", SIZES)
     @pytest.mark.parametrize("which", ["both", "depth", "sigma"])
     @pytest.mark.parametrize("device", DEVICES)
-    def test_warp_matches_twin_forward_backward(self, dtype, size, which, device):
+    def test_warp_matches_twin_forward_backward(self, dtype, size, which, device, regression_bwd_kernel):
         _need_warp(device)
         B, D, H, W = size
         seed = _seed(size, which, dtype)
@@ -257,7 +266,7 @@ class TestDepthRegression:
 
     @warp_cpu
     @pytest.mark.parametrize("backend", ["warp", "torch"])
-    def test_gradcheck(self, backend):
+    def test_gradcheck(self, backend, regression_bwd_kernel):
         inp = make_inputs("regression", 2, 5, 2, 3, dtype=torch.float64, seed=11, requires_grad=True,
                           depth_range=(1.0, 3.0))
         fn = lambda p, d: depth_regression(p, d, backend=backend)[:2]  # noqa: E731
@@ -295,7 +304,7 @@ class TestDepthRegression:
 
     @warp_cpu
     @pytest.mark.parametrize("wanted", ["prob", "hypotheses"])
-    def test_gradient_only_where_wanted(self, wanted, monkeypatch):
+    def test_gradient_only_where_wanted(self, wanted, monkeypatch, regression_bwd_kernel):
         """Only the input that requires grad gets a gradient computed (the other is never
         built: the backward op returns an empty stand-in), and it matches the twin's."""
         inp = make_inputs("regression", 1, 4, 3, 5, seed=2)
@@ -319,7 +328,7 @@ class TestDepthRegression:
         _close(g, g_t, torch.float32)
 
     @warp_cpu
-    def test_tiled_cpu_launches_match_twin(self, seed):
+    def test_tiled_cpu_launches_match_twin(self, seed, regression_bwd_kernel):
         """Three CPU tiles, two at a non-zero pixel offset, forward and backward."""
         inp = make_inputs("regression", 2, 5, 96, 130, dtype=torch.float64, seed=seed, requires_grad=True)
         args = (inp["prob"], inp["hypotheses"])
