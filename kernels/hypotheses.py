@@ -410,8 +410,14 @@ def regression_bwd_pixel(
     b, t = wp.tid()
     p = p0 + t
     mu, g_mu, g_var = _regression_coefs(depth, aux, grad_depth, grad_sigma, sigma_scale, var_floor, b, p)
+    two_g_var = type(mu)(2.0) * g_var
     for j in range(prob.shape[1]):
-        _regression_plane(prob, hyp, b, j, p, mu, g_mu, g_var, want_prob, want_hyp, grad_prob, grad_hyp)
+        d = hyp[b, j, p]
+        e = d - mu
+        if want_prob != 0:
+            grad_prob[b, j, p] = g_mu * d + g_var * e * e
+        if want_hyp != 0:
+            grad_hyp[b, j, p] = (g_mu + two_g_var * e) * prob[b, j, p]
 
 
 def _declare_overloads() -> None:
