@@ -15,6 +15,12 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
   Unset: ``vec4`` on the CPU, ``planar`` on CUDA.
 * ``ARAMVS_CV_CHUNK`` (``cv_chunk``): channels per thread of the planar cost-volume kernel,
   4, 8, 16 or 32, fixed when the kernels load. Default 8.
+* ``ARAMVS_CV_SAMPLER`` (``cv_sampler``): how the planar cost volume's forward samples the
+  source views: ``exact`` (four loads and a bilinear blend in the kernel) or ``texture`` (the
+  GPU's texture units blend the four taps; their bilinear weights have 8 fractional bits, so
+  the samples differ from exact ones by up to 1/512 of a neighbour difference). Unset:
+  ``texture`` for 16-bit (autocast) features on CUDA, whose own rounding is of that size,
+  ``exact`` otherwise. The backward is always exact.
 * ``ARAMVS_CPU_THREADS`` (``cpu_threads``): threads of the tiled Warp CPU launches. Unset:
   torch's intra-op thread count at each call.
 * ``ARAMVS_DIST_TIMEOUT_MIN`` (``dist_timeout_min``): timeout of torchrun collectives, in
@@ -48,11 +54,14 @@ BACKENDS = ("auto", "warp", "torch")
 CV_LAYOUTS = ("planar", "vec4")
 #: Channel chunks the planar cost-volume kernel can be built with.
 CV_CHUNKS = (4, 8, 16, 32)
+#: Samplers of the planar cost volume's forward.
+CV_SAMPLERS = ("exact", "texture")
 
 ENV = {
     "backend": "ARAMVS_BACKEND",
     "cv_layout": "ARAMVS_CV_LAYOUT",
     "cv_chunk": "ARAMVS_CV_CHUNK",
+    "cv_sampler": "ARAMVS_CV_SAMPLER",
     "cpu_threads": "ARAMVS_CPU_THREADS",
     "dist_timeout_min": "ARAMVS_DIST_TIMEOUT_MIN",
     "cuda_channels_last": "ARAMVS_CUDA_CHANNELS_LAST",
@@ -71,6 +80,8 @@ class RuntimeConfig:
             the CPU, planar on CUDA; see ``aramvs.ops.cost_volume.DEFAULT_LAYOUT``).
         cv_chunk: channels per thread of the planar cost-volume kernel (4, 8, 16 or 32). A
             compile-time constant of the kernel: it takes effect when the kernels load.
+        cv_sampler: "exact" or "texture" for the planar cost volume's forward, or None
+            (texture for 16-bit features on CUDA, else exact).
         cpu_threads: threads for tiled Warp CPU launches; None follows
             ``torch.get_num_threads()`` at each call.
         dist_timeout_min: timeout of torchrun collectives in minutes (> 0).
@@ -80,6 +91,7 @@ class RuntimeConfig:
     backend: str = "auto"
     cv_layout: str | None = None
     cv_chunk: int = 8
+    cv_sampler: str | None = None
     cpu_threads: int | None = None
     dist_timeout_min: float = 120.0
     cuda_channels_last: bool = True
@@ -91,6 +103,8 @@ class RuntimeConfig:
             raise ConfigError(f"{_name('cv_layout')} must be one of {CV_LAYOUTS}, got {self.cv_layout!r}")
         if isinstance(self.cv_chunk, bool) or self.cv_chunk not in CV_CHUNKS:
             raise ConfigError(f"{_name('cv_chunk')} must be one of {CV_CHUNKS}, got {self.cv_chunk!r}")
+        if self.cv_sampler is not None and self.cv_sampler not in CV_SAMPLERS:
+            raise ConfigError(f"{_name('cv_sampler')} must be one of {CV_SAMPLERS}, got {self.cv_sampler!r}")
         t = self.cpu_threads
         if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
             raise ConfigError(f"{_name('cpu_threads')} must be an int >= 1, got {t!r}")

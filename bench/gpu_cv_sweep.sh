@@ -15,8 +15,13 @@
 # 3. bench_pipeline: DTU-setting inference and the bf16 training step, both backends, at the
 #    chunk size the sweep found fastest at dtu-stage2 (forward + backward) -> $OUT/pipeline.json;
 #    that chunk size is left in /tmp/aramvs_best_chunk for a later call on the same machine.
-# 4. NCU=1: Nsight Compute's summary of one stage-2 forward launch at that chunk size
+# 4. SAMPLER_AB=1 (default): the planar forward's exact and texture samplers side by side
+#    (bench/cv_sampler.py: times and the texture's error, DTU and training cases, bf16 and
+#    float32) -> $OUT/cv_sampler.json and cv_sampler.md, and the Warp pipeline again with the
+#    exact sampler (step 3 used the default: texture for bf16) -> $OUT/pipeline_exact.json.
+# 5. NCU=1: Nsight Compute's summary of one stage-2 forward launch at that chunk size
 #    (Firecracker machines only; gVisor has no counters) -> $OUT/ncu_stage2.txt.
+# With "bfloat16-cl" the Warp rows of step 1 use the default sampler (texture on CUDA).
 # Logs in $OUT/cv_sweep.log; the summary is printed last.
 set -uo pipefail
 NAME=cv_sweep
@@ -44,6 +49,17 @@ best=${best:-8}
 echo "$best" > /tmp/aramvs_best_chunk
 ARAMVS_CV_CHUNK=$best step 240 "pipeline (chunk $best)" python3 -m bench.bench_pipeline --device cuda --amp bf16 \
   --train-batch 4 --reps 10 --json "$out/pipeline.json"
+sed -n "/^=== pipeline (chunk/,\$p" "$log" | grep -E '^\| (infer|train)' >> "$sum"
+if [ "${SAMPLER_AB:-1}" = 1 ]; then
+  step 240 "cv sampler A/B" python3 -m bench.cv_sampler --device cuda --cases dtu,train --dtypes bfloat16,float32 \
+    --reps 30 --json "$out/cv_sampler.json"
+  sed -n '/volume channels-last$/,$p' "$log" | grep -E '^(device|\|)' > "$out/cv_sampler.md"
+  cat "$out/cv_sampler.md" >> "$sum"
+  ARAMVS_CV_CHUNK=$best ARAMVS_CV_SAMPLER=exact step 200 "pipeline, warp, exact sampler" python3 -m bench.bench_pipeline \
+    --device cuda --amp bf16 --backends warp --train-batch 4 --reps 10 --json "$out/pipeline_exact.json"
+  echo "pipeline with the exact sampler:" >> "$sum"
+  sed -n "/^=== pipeline, warp, exact/,\$p" "$log" | grep -E '^\| (infer|train)' >> "$sum"
+fi
 if [ "${NCU:-1}" = 1 ] && command -v ncu > /dev/null; then
   ARAMVS_CV_CHUNK=$best step 150 "ncu stage-2 forward" ncu --clock-control none --kernel-name regex:cost_volume_fwd_planar \
     --launch-skip 1 --launch-count 1 --section SpeedOfLight --section MemoryWorkloadAnalysis \
@@ -51,5 +67,4 @@ if [ "${NCU:-1}" = 1 ] && command -v ncu > /dev/null; then
     python3 -m aramvs.bench.ops --one cost_volume:dtu-stage2:warp --device cuda --reps 1 --no-backward
   sed -n '/cost_volume_fwd_planar/,$p' "$log" | grep -vE '^\s*$' | tail -120 > "$out/ncu_stage2.txt"
 fi
-grep -E '^\| (infer|train)' "$log" >> "$sum"
 cat "$sum"

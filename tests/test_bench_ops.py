@@ -55,3 +55,21 @@ class TestBenchOps:
         r = ops.measure("cost_volume", "train-stage4", "warp", "cpu", "bfloat16", reps=1, channels_last=True)
         assert r["channels_last"] is True and r["bwd_ms"] > 0
         assert seen and all(s == (True, True) for s in seen)
+
+
+@pytest.mark.skipif(not _launch.available("cpu"), reason="needs Warp's CPU backend")
+class TestCvSamplerBench:
+    def test_one_case_table_and_rows(self, tmp_path, capsys):
+        """bench/cv_sampler.py times torch, the exact and the texture forward in one run and
+        measures the texture's difference; on the CPU (software sampling) it is rounding."""
+        from bench import cv_sampler
+
+        out = tmp_path / "s.json"
+        assert cv_sampler.main(["--device", "cpu", "--cases", "train-stage1", "--dtypes", "bfloat16",
+                                "--reps", "1", "--json", str(out)]) == 0
+        printed = capsys.readouterr().out
+        assert "| train-stage1 | bfloat16 |" in printed and "device:" in printed
+        (row,) = json.loads(out.read_text())["rows"]
+        assert all(row[k] > 0 for k in ("torch_ms", "exact_ms", "texture_ms"))
+        assert row["tex_vs_exact_rel"] < row["rounding_rel"] < 1e-2
+        assert row["tex_vs_exact_f32_rel"] < 1e-4

@@ -65,6 +65,14 @@ def time_ms(fn: Callable[[], object], device: torch.device, *, reps: int = 10, w
     return statistics.median(times), min(times)
 
 
+def texture_bytes() -> int:
+    """Device memory of the cost volume's cached source textures (outside torch's allocator,
+    so not in its peak; :func:`aramvs.ops.cost_volume.cached_texture_bytes`)."""
+    from aramvs.ops.cost_volume import cached_texture_bytes
+
+    return cached_texture_bytes()
+
+
 def rss_mb() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -77,6 +85,8 @@ def peak_rss_mb() -> float:
 class PeakMemory:
     """Peak extra memory (MiB) of a region: CUDA allocator on GPU, peak RSS on CPU.
 
+    On CUDA the cost volume's cached source textures (:func:`texture_bytes`, outside the
+    allocator) are added whole, wherever they were made: the region's calls use them.
     On the CPU the peak RSS is per process and never goes down, so a fair number needs
     one measurement per fresh process (the benchmarks do that).
     """
@@ -98,7 +108,7 @@ class PeakMemory:
     def __exit__(self, *exc):
         sync(self.device)
         if self.device.type == "cuda":
-            self.mb = (torch.cuda.max_memory_allocated(self.device) - self._base) / 2**20
+            self.mb = (torch.cuda.max_memory_allocated(self.device) - self._base + texture_bytes()) / 2**20
         else:
             self.mb = max(0.0, peak_rss_mb() - self._base)
         return False

@@ -4,7 +4,9 @@ The Warp path is registered with torch as the custom ops ``aramvs::cost_volume``
 ``aramvs::cost_volume_backward`` (``torch.library.custom_op`` with fake and autograd
 registrations, so it traces under torch.compile). Two kernel layouts compute the same
 volume: channels-last ``vec4`` (``kernels/cost_volume.py``) and channel-planar
-(``kernels/cost_volume_planar.py``); :func:`layout` picks one per device.
+(``kernels/cost_volume_planar.py``); :func:`layout` picks one per device. The planar
+forward may sample the sources through a texture instead (``_cost_volume_tex.py``, by
+default for 16-bit features on CUDA); its backward is always the exact one.
 
 Inputs arrive checked from :func:`aramvs.ops.homography_warp_variance` (contiguous for the
 planar layout; the vec4 layout repacks the features channels-last itself, so channels-last
@@ -155,11 +157,15 @@ def _forward_planar(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume_planar as k
 
+    from aramvs.ops import _cost_volume_tex
+
     B, C, H, W = ref.shape
     V = src.shape[1]
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
     out = _empty_volume(ref, D, channels_last)  # the kernel writes either layout
+    if _cost_volume_tex.sampler(ref, src, depth) == "texture":
+        return _cost_volume_tex.forward_texture(ref, src, rel, depth, out, channels_last)
     a_ref, a_src = _flat(ref, "ref_feat"), _flat(src, "src_feats")
     a_out = _flat(out.permute(0, 2, 3, 4, 1) if channels_last else out, "the cost volume")
     a_rel = _launch.view(rel)

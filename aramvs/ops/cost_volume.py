@@ -95,3 +95,12 @@ def _validate(ref_feat, src_feats, ref_proj, src_projs, depth) -> None:
     else:
         _checks.same([("ref_feat", ref_feat), ("depth", depth)])
     _checks.same([("ref_feat", ref_feat), ("ref_proj", ref_proj), ("src_projs", src_projs)], dtype=False)
+
+
+def cached_texture_bytes() -> int:
+    """Device bytes held by the cost volume's cached source textures (CUDA, the texture
+    sampler of the planar layout): memory outside torch's caching allocator, which memory
+    reports add to its peak. 0 when none was made."""
+    from aramvs.ops import _cost_volume_tex
+
+    return _cost_volume_tex.texture_bytes()

@@ -58,8 +58,16 @@ def _load(name: str) -> None:
         from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses
         from aramvs.ops._cost_volume_warp import layout
 
-        cv = cost_volume_planar.cost_volume_fwd_planar if layout(dev) == "planar" else cost_volume.cost_volume_fwd
-        for kernel in (cv, hypotheses.adia_fwd):
+        kernels = [hypotheses.adia_fwd]
+        if layout(dev) == "planar":
+            kernels.append(cost_volume_planar.cost_volume_fwd_planar)
+            if dev.type == "cuda":  # the texture sampler, the default for autocast's 16-bit features
+                from aramvs.kernels import cost_volume_tex
+
+                kernels.append(cost_volume_tex.cost_volume_fwd_tex)
+        else:
+            kernels.append(cost_volume.cost_volume_fwd)
+        for kernel in kernels:
             _launch.preload(kernel, name)
     except Exception:  # noqa: BLE001 - a head start only; the first real op reports errors
         return

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
+from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
 
@@ -397,7 +398,8 @@ def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     secs = time.perf_counter() - t0
-    peak = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else None
+    # the cost volume's cached source textures live outside torch's allocator: added whole
+    peak = (torch.cuda.max_memory_allocated(device) + cached_texture_bytes()) / 2**20 if device.type == "cuda" else None
     return res, secs, peak
 
 

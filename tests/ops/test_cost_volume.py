@@ -19,11 +19,14 @@ SMALL = [
 ]
 
 
-@pytest.fixture(params=["vec4", "planar"])
+@pytest.fixture(params=["vec4", "planar", "planar-texture"])
 def layout(request):
-    """Run a test with each Warp kernel layout (channels-last vec4: CPU default; planar: CUDA)."""
-    with runtime.override(cv_layout=request.param):
-        yield request.param
+    """Run a test with each Warp kernel layout (channels-last vec4: CPU default; planar: CUDA),
+    and the planar layout's forward with its sources sampled through a texture (on the CPU
+    Warp's software sampler, exact: the CUDA default for 16-bit features)."""
+    name = request.param
+    with runtime.override(cv_layout=name.split("-")[0], cv_sampler="texture" if name.endswith("texture") else "exact"):
+        yield name.split("-")[0]
 
 
 def _both(inputs):
@@ -401,6 +404,86 @@ class TestHomographyWarpVariance:
     def test_bad_backend(self):
         with pytest.raises(ValueError, match="backend"):
             homography_warp_variance(**self._good(), backend="cuda")
+
+
+class TestTextureSampler:
+    """The planar forward's texture sampler (``aramvs/ops/_cost_volume_tex.py``): when it is
+    chosen, that it runs, its texture layout, and that gradients do not depend on it. Its
+    values are checked against the twin by every test above that takes ``layout``."""
+
+    @staticmethod
+    def _stand_in(device, dtype, depth_dtype=torch.float32, shape=(1, 2, 8, 10, 12)):
+        from types import SimpleNamespace
+
+        B, V, C, H, W = shape
+        ref = SimpleNamespace(device=torch.device(device), dtype=dtype, shape=(B, C, H, W))
+        src = SimpleNamespace(shape=shape)
+        return ref, src, SimpleNamespace(dtype=depth_dtype, shape=(B, 4, H, W))
+
+    @pytest.mark.parametrize("device,dtype,want", [
+        ("cuda", torch.bfloat16, "texture"), ("cuda", torch.float16, "texture"), ("cuda", torch.float32, "exact"),
+        ("cpu", torch.bfloat16, "exact"), ("cpu", torch.float32, "exact"),
+    ])
+    def test_default_choice(self, device, dtype, want):
+        from aramvs.ops import _cost_volume_tex
+
+        with runtime.override(cv_sampler=None):
+            assert _cost_volume_tex.sampler(*self._stand_in(device, dtype)) == want
+
+    def test_asked_for_but_not_possible(self):
+        from aramvs.ops import _cost_volume_tex
+
+        with runtime.override(cv_sampler="texture"):
+            assert _cost_volume_tex.sampler(*self._stand_in("cpu", torch.float32)) == "texture"
+            assert _cost_volume_tex.sampler(*self._stand_in("cpu", torch.float64, torch.float64)) == "exact"
+            # 2 views x 8 groups of 4 channels x 4097 rows: past the 65536 rows of a texture
+            tall = self._stand_in("cuda", torch.bfloat16, shape=(1, 2, 32, 4096, 64))
+            assert _cost_volume_tex.sampler(*tall) == "exact"
+        with runtime.override(cv_sampler="exact"):
+            assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16)) == "exact"
+
+    @pytest.mark.parametrize("sampler,calls", [("texture", 1), ("exact", 0)])
+    def test_texture_kernel_runs_when_chosen(self, sampler, calls, monkeypatch):
+        from aramvs.ops import _cost_volume_tex
+
+        seen = []
+        real = _cost_volume_tex.forward_texture
+        monkeypatch.setattr(_cost_volume_tex, "forward_texture", lambda *a: seen.append(1) or real(*a))
+        inputs = make_inputs(SMALL[1], dtype=torch.bfloat16, seed=3)
+        with runtime.override(cv_layout="planar", cv_sampler=sampler):
+            homography_warp_variance(**inputs, backend="warp")
+        assert len(seen) == calls
+
+    def test_texel_stack(self):
+        """Tile t = (view, group of 4 channels) holds its channels in rows t * (H + 1) ..
+        t * (H + 1) + H - 1, then a zero row; channels past C are zero."""
+        from aramvs.ops._cost_volume_tex import _stack
+
+        BV, C, H, W = 3, 6, 4, 5
+        src = torch.randn(BV, C, H, W)
+        texels = _stack(src, H, W)
+        G = 2
+        assert texels.shape == (BV * G * (H + 1), W, 4)
+        tiles = texels.view(BV, G, H + 1, W, 4)
+        assert not tiles[:, :, H].any()
+        for n in range(BV):
+            for c in range(C):
+                torch.testing.assert_close(tiles[n, c // 4, :H, :, c % 4], src[n, c], rtol=0, atol=0)
+        assert not tiles[:, 1, :H, :, 2:].any()  # channels 6 and 7 do not exist
+
+    @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+    def test_gradients_do_not_depend_on_the_sampler(self, dtype):
+        """The backward is the exact kernel's whichever sampler made the forward."""
+        case = SMALL[4]
+        grads = {}
+        for sampler in ("exact", "texture"):
+            inputs = make_inputs(case, dtype=dtype, seed=5, requires_grad=True)
+            with runtime.override(cv_layout="planar", cv_sampler=sampler):
+                out = homography_warp_variance(**inputs, backend="warp")
+                g = torch.randn(out.shape, generator=torch.Generator().manual_seed(6)).to(out.dtype)
+                grads[sampler] = torch.autograd.grad(out, (inputs["ref_feat"], inputs["src_feats"], inputs["depth"]), g)
+        for a, b in zip(grads["exact"], grads["texture"]):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
 def test_ring_cameras_look_at_origin():

@@ -1,0 +1,140 @@
+"""The planar cost volume's texture-sampled forward: the source texture and its launch.
+
+:func:`forward_texture` computes what ``_cost_volume_warp._forward_planar`` computes, with
+the source views sampled by ``kernels/cost_volume_tex.py`` from one float32 4-channel 2D
+texture (layout in that module's docstring). :func:`sampler` says when it is used: the
+runtime configuration's ``cv_sampler``, by default for 16-bit (autocast) features on CUDA.
+
+The texture's memory is a CUDA array, outside torch's caching allocator: on CUDA one texture
+per (stream, shape) is kept (a few per model, one per stage; least recently used dropped
+beyond :data:`MAX_TEXTURES`), refilled on the stream of each call, so no call allocates or
+frees device memory (which would synchronise the device). :func:`texture_bytes` is what
+they hold, for memory reports to add to torch's peak. On the CPU a texture is made per call.
+"""
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+
+import torch
+
+from aramvs.runtime import runtime
+
+# CUDA's 2D texture limits (compute capability 9.x: 131072 x 65536 texels); taller stacks of
+# tiles fall back to the exact kernel.
+MAX_WIDTH = 131072
+MAX_HEIGHT = 65536
+# textures kept per process on CUDA (least recently used dropped first)
+MAX_TEXTURES = 8
+
+_lock = threading.Lock()
+_cache: OrderedDict[tuple, object] = OrderedDict()
+
+
+def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor) -> str:
+    """"texture" or "exact": how the planar forward samples the sources for these inputs
+    (ref [B, C, H, W], src [B, V, C, H, W], depth [B, D, H, W]).
+
+    The runtime's ``cv_sampler`` when set, else texture for bfloat16 / float16 features on
+    CUDA; exact for float64 geometry (the texture is float32) and for sizes past the
+    texture limits (:func:`fits`), whatever was asked.
+    """
+    choice = runtime().cv_sampler
+    if choice is None:
+        choice = "texture" if ref.device.type == "cuda" and ref.dtype in (torch.bfloat16, torch.float16) else "exact"
+    B, V, C, H, W = src.shape
+    if choice == "texture" and (depth.dtype != torch.float32 or not fits(B * V, C, H, W)):
+        return "exact"
+    return choice
+
+
+def fits(BV: int, C: int, H: int, W: int) -> bool:
+    """Whether the texture of BV views of C channels at H x W stays within the limits."""
+    return W <= MAX_WIDTH and BV * -(-C // 4) * (H + 1) <= MAX_HEIGHT
+
+
+def texture_bytes() -> int:
+    """Device bytes held by the cached textures (float32, 4 channels)."""
+    with _lock:
+        return sum(t.width * t.height * 16 for t in _cache.values())
+
+
+def clear() -> None:
+    """Drop the cached textures (their memory is freed when no launch holds them)."""
+    with _lock:
+        _cache.clear()
+
+
+def _stack(src: torch.Tensor, H: int, W: int) -> torch.Tensor:
+    """[BV * G * (H + 1), W, 4] float32 tiles of ``src`` [BV, C, H, W] (zero rows between,
+    zero channels past C): the texture's texels."""
+    BV, C = src.shape[:2]
+    G = -(-C // 4)
+    tiles = torch.empty(BV * G, H + 1, W, 4, dtype=torch.float32, device=src.device)
+    tiles[:, H].zero_()
+    s = src.to(torch.float32)
+    if 4 * G != C:
+        s = torch.nn.functional.pad(s, (0, 0, 0, 0, 0, 4 * G - C))
+    tiles[:, :H].copy_(s.view(BV, G, 4, H, W).permute(0, 1, 3, 4, 2).reshape(BV * G, H, W, 4))
+    return tiles.view(BV * G * (H + 1), W, 4)
+
+
+def _texture(wp, texels: torch.Tensor, device: str, stream):
+    """A texture holding ``texels`` (filled on ``stream``); cached per (stream, shape) on CUDA."""
+    h, w = texels.shape[:2]
+    make = lambda: wp.Texture2D(  # noqa: E731
+        width=w, height=h, num_channels=4, dtype=wp.float32, filter_mode=wp.TextureFilterMode.LINEAR,
+        address_mode=wp.TextureAddressMode.BORDER, normalized_coords=False, device=device)
+    if stream is None:
+        tex = make()
+        tex.copy_from(wp.from_torch(texels))
+        return tex
+    key = (device, stream.cuda_stream, h, w)
+    tex = _cache.get(key)
+    if tex is None:
+        tex = _cache[key] = make()
+        while len(_cache) > MAX_TEXTURES:
+            _cache.popitem(last=False)
+    _cache.move_to_end(key)
+    with wp.ScopedStream(stream):
+        tex.copy_from(wp.from_torch(texels))
+    return tex
+
+
+def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
+                    out: torch.Tensor, channels_last: bool) -> torch.Tensor:
+    """Fill ``out`` [B, C, D, H, W] (contiguous, or channels-last-3d with ``channels_last``)
+    with the variance volume, sources sampled through the texture; returns ``out``.
+
+    Args:
+        ref: [B, C, H, W] contiguous features (float32, bfloat16 or float16).
+        src: [B, V, C, H, W] contiguous features of the same type.
+        rel: [B * V, 12] float32 reference-to-source rows; depth: [B, D, H, W] float32.
+    """
+    from aramvs.kernels import _launch
+    from aramvs.kernels import cost_volume_tex as k
+
+    from aramvs.ops._cost_volume_warp import _flat
+
+    B, C, H, W = ref.shape
+    V = src.shape[1]
+    D = depth.shape[1]
+    wp = _launch.warp()
+    device = _launch.wp_device(ref)
+    stream = _launch.stream(ref)
+    texels = _stack(src.reshape(B * V, C, H, W), H, W)
+    a_ref = _flat(ref, "ref_feat")
+    a_out = _flat(out.permute(0, 2, 3, 4, 1) if channels_last else out, "the cost volume")
+    a_rel, a_dep = _launch.view(rel), _launch.view(depth)
+    chunks = -(-C // k.CHUNK)
+    # the texture is refilled and read under one lock, so that no other call's refill of the
+    # same cached texture is queued between them
+    with _lock:
+        tex = _texture(wp, texels, device, stream)
+
+        def tile(_i, lo, hi):
+            _launch.launch(k.cost_volume_fwd_tex, ((hi - lo) * B, D, H, W),
+                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last)], like=ref, outputs=[a_out])
+
+        _launch.run_tiles(tile, chunks, like=ref)
+    return out

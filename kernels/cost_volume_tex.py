@@ -1,0 +1,104 @@
+"""The planar cost volume's forward with the source views sampled through a texture.
+
+Same volume as :func:`cost_volume_planar.cost_volume_fwd_planar` (same thread layout, chunk
+of ``CHUNK`` channels a thread, same reference reads and output index), but each source
+sample of four channels is one ``wp.texture_sample`` instead of sixteen loads, sixteen
+selects and twelve blends: on a GPU the texture units fetch the four taps and blend them.
+On the CPU Warp samples textures in software, with the exact float32 blend, which is how the
+tests check this kernel's indexing against the exact one.
+
+The texture (built by ``aramvs/ops/_cost_volume_tex.py``) is one float32 4-channel 2D texture,
+unnormalised coordinates (texel i centred at i + 0.5), zero outside ("border" addressing). It
+stacks ``B * V * G`` tiles vertically, G = ceil(C / 4) channel groups a view: tile
+t = (b * V + j) * G + g holds channels 4g .. 4g + 3 of source view j of batch b in rows
+t * (H + 1) .. t * (H + 1) + H - 1, then one row of zeros. A sample with -1 < y < H (what
+:func:`cost_volume._inside` lets through) blends rows of its own tile or the zero row below
+or above it, never another tile's, so out-of-image taps are exactly zero as in the exact
+kernels; x outside the image is the texture's own border.
+
+On CUDA the blend weights are the hardware's 8-bit fixed-point fractions: a sample differs
+from the exact one by at most 1/512 of the difference between neighbouring taps (per axis).
+That is the size of bfloat16's own rounding, which is why ``aramvs.runtime``'s ``cv_sampler``
+picks this kernel by default only for 16-bit features. Channels past C in the last group are
+zeros in the texture and are not written.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from . import _launch
+from .cost_volume import _clamp0, _inside, _project
+from .cost_volume_planar import CHUNK, _volume_index
+
+wp.set_module_options({"enable_backward": False})
+
+# float4 groups a thread samples per view (CHUNK is 4, 8, 16 or 32)
+GROUPS = CHUNK // 4
+
+
+@wp.kernel
+def cost_volume_fwd_tex(
+    ref: wp.array(dtype=Any),
+    tex: wp.Texture2D,
+    rel: wp.array2d(dtype=float),
+    depth: wp.array4d(dtype=float),
+    V: int,
+    C: int,
+    chunk0: int,
+    cl: int,
+    out: wp.array(dtype=Any),
+):
+    kb, d, y, x = wp.tid()
+    B = depth.shape[0]
+    D = depth.shape[1]
+    H = depth.shape[2]
+    W = depth.shape[3]
+    HW = H * W
+    b = kb % B
+    c0 = (chunk0 + kb // B) * CHUNK
+    G = (C + 3) // 4
+    z = depth[b, d, y, x]
+    u = float(x)
+    v = float(y)
+    inv_n = 1.0 / float(V + 1)
+    s = wp.vector(0.0, length=CHUNK)
+    q = wp.vector(0.0, length=CHUNK)
+    pix = y * W + x
+    rbase = (b * C + c0) * HW + pix
+    for i in range(CHUNK):
+        if c0 + i < C:
+            r = float(ref[rbase + i * HW])
+            s[i] = r
+            q[i] = r * r
+    for j in range(V):
+        row = b * V + j
+        sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
+        if _inside(sx, sy, p2, W, H):
+            for g in range(GROUPS):
+                cg = c0 // 4 + g
+                if cg < G:
+                    ty = float((row * G + cg) * (H + 1)) + sy + 0.5
+                    f = wp.texture_sample(tex, wp.vec2f(sx + 0.5, ty), dtype=wp.vec4f)
+                    for k in range(4):
+                        s[g * 4 + k] = s[g * 4 + k] + f[k]
+                        q[g * 4 + k] = q[g * 4 + k] + f[k] * f[k]
+    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
+    for i in range(CHUNK):
+        if c0 + i < C:
+            m = s[i] * inv_n
+            out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
+
+
+# feature types (of ``ref`` and ``out``); the geometry and the texture are float32
+TYPES = (wp.float32, wp.bfloat16, wp.float16)
+
+
+def _declare_overloads() -> None:
+    for ft in TYPES:
+        af = wp.array(dtype=ft)
+        _launch.declare(cost_volume_fwd_tex, ft, {"ref": af, "out": af})
+
+
+_declare_overloads()
