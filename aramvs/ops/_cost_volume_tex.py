@@ -96,7 +96,8 @@ def _texture(wp, texels: torch.Tensor, device: str, stream):
         while len(_cache) > MAX_TEXTURES:
             _cache.popitem(last=False)
     _cache.move_to_end(key)
-    with wp.ScopedStream(stream):
+    # the copy goes on the call's stream, ordered with its launches (no wait on Warp's own stream)
+    with wp.ScopedStream(stream, sync_enter=False):
         tex.copy_from(wp.from_torch(texels))
     return tex
 
