@@ -92,9 +92,13 @@ def _texture(wp, texels: torch.Tensor, device: str, stream):
     key = (device, stream.cuda_stream, h, w)
     tex = _cache.get(key)
     if tex is None:
+        if len(_cache) >= MAX_TEXTURES:
+            # a launch in flight may still read the texture dropped: wait for the device first
+            # (only past MAX_TEXTURES shapes, e.g. a new image size)
+            wp.synchronize_device(device)
+            while len(_cache) >= MAX_TEXTURES:
+                _cache.popitem(last=False)
         tex = _cache[key] = make()
-        while len(_cache) > MAX_TEXTURES:
-            _cache.popitem(last=False)
     _cache.move_to_end(key)
     # the copy goes on the call's stream, ordered with its launches (no wait on Warp's own stream)
     with wp.ScopedStream(stream, sync_enter=False):
