@@ -59,12 +59,6 @@ def texture_bytes() -> int:
         return sum(t.width * t.height * 16 for t in _cache.values())
 
 
-def clear() -> None:
-    """Drop the cached textures (their memory is freed when no launch holds them)."""
-    with _lock:
-        _cache.clear()
-
-
 def _stack(src: torch.Tensor, H: int, W: int) -> torch.Tensor:
     """[BV * G * (H + 1), W, 4] float32 tiles of ``src`` [BV, C, H, W] (zero rows between,
     zero channels past C): the texture's texels."""
