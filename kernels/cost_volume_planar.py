@@ -35,7 +35,8 @@ load costs one add on a per-tap base offset instead of a 4-index address computa
     rel      [B * V, 12]          rows 0..2 of the 4x4 map ref (u z, v z, z, 1) -> source
     depth    [B, D, H, W]
     out      [B, C, D, H, W]      flat, contiguous or channels-last-3d ([B, D, H, W, C] in memory)
-    launch   (n * B, D, H, W) for chunks [chunk0, chunk0 + n): CPU launches are tiled over
+    launch   forward: n * B * D * H * W threads (1-d, ``_forward_coords``), backward:
+             (n * B, D, H, W), for chunks [chunk0, chunk0 + n): CPU launches are tiled over
              chunk ranges from several threads, with disjoint outputs.
 Flat indices are 32-bit: the glue refuses tensors of 2**31 elements or more.
 """
@@ -123,6 +124,36 @@ def _volume_index(b: int, c0: int, d: int, pix: int, C: int, D: int, HW: int, cl
 
 
 @wp.func
+def _forward_coords(tid: int, B: int, D: int, H: int, W: int, n_chunks: int, cl: int):
+    """(b, local chunk, d, y, x) of forward thread ``tid`` of a 1-d launch of
+    ``n_chunks * B * D * H * W`` threads.
+
+    For a contiguous volume, x varies fastest: a warp is 32 neighbouring pixels of one channel
+    chunk, so each of its stores writes 32 neighbouring entries of one channel plane. For a
+    channels-last volume the chunk varies fastest, then x: the chunks of a pixel are
+    neighbouring lanes, so a store instruction writes every chunk's channel i of 32 / n_chunks
+    pixels, entries CHUNK apart inside a few pixels' channel rows, instead of one entry in
+    each of 32 pixels' rows (C entries apart): half the 32-byte sectors a store touches at
+    C = 32, fewer still at C = 64. Source reads stay neighbouring pixels of a channel plane.
+    """
+    if cl != 0:
+        k = tid % n_chunks
+        r = tid / n_chunks
+        x = r % W
+        r = r / W
+        y = r % H
+        r = r / H
+        return r / D, k, r % D, y, x
+    x = tid % W
+    r = tid / W
+    y = r % H
+    r = r / H
+    d = r % D
+    r = r / D
+    return r % B, r / B, d, y, x
+
+
+@wp.func
 def _scatter_chunk(grad: wp.array(dtype=Any), base: int, HW: int, c0: int, C: int, coef: Any, w: Any):
     """grad[base + i * HW] += coef[i] * w for the chunk's channels (nothing if w == 0)."""
     if w != type(w)(0.0):
@@ -166,16 +197,16 @@ def cost_volume_fwd_planar(
     C: int,
     chunk0: int,
     cl: int,
+    n_chunks: int,
     out: wp.array(dtype=Any),
 ):
-    kb, d, y, x = wp.tid()
     B = depth.shape[0]
     D = depth.shape[1]
     H = depth.shape[2]
     W = depth.shape[3]
     HW = H * W
-    b = kb % B
-    c0 = (chunk0 + kb // B) * CHUNK
+    b, k, d, y, x = _forward_coords(wp.tid(), B, D, H, W, n_chunks, cl)
+    c0 = (chunk0 + k) * CHUNK
     z = depth[b, d, y, x]
     zero = type(z)(0.0)
     one = type(z)(1.0)

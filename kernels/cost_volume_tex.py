@@ -1,14 +1,14 @@
 """The planar cost volume's forward with the source views sampled through a texture.
 
-Same volume as :func:`cost_volume_planar.cost_volume_fwd_planar` (same thread layout, chunk
-of ``CHUNK`` channels a thread, same reference reads and output index), but each source
+Same volume as :func:`cost_volume_planar.cost_volume_fwd_planar` (same threads, chunk of
+``CHUNK`` channels a thread, same reference reads and output index), but each source
 sample of four channels is one ``wp.texture_sample`` instead of sixteen loads, sixteen
 selects and twelve blends: on a GPU the texture units fetch the four taps and blend them.
 On the CPU Warp samples textures in software, with the exact float32 blend, which is how the
 tests check this kernel's indexing against the exact one.
 
-The texture (built by ``aramvs/ops/_cost_volume_tex.py``) is one float32 4-channel 2D texture,
-unnormalised coordinates (texel i centred at i + 0.5), zero outside ("border" addressing). It
+The texture (built by ``aramvs/ops/_cost_volume_tex.py``) is one 4-channel 2D texture (float16
+texels for 16-bit features, float32 otherwise; sampled in float32), unnormalised coordinates (texel i centred at i + 0.5), zero outside ("border" addressing). It
 stacks ``B * V * G`` tiles vertically, G = ceil(C / 4) channel groups a view: tile
 t = (b * V + j) * G + g holds channels 4g .. 4g + 3 of source view j of batch b in rows
 t * (H + 1) .. t * (H + 1) + H - 1, then one row of zeros. A sample with -1 < y < H (what
@@ -30,7 +30,7 @@ import warp as wp
 
 from . import _launch
 from .cost_volume import _clamp0, _inside, _project
-from .cost_volume_planar import CHUNK, _volume_index
+from .cost_volume_planar import CHUNK, _forward_coords, _volume_index
 
 wp.set_module_options({"enable_backward": False})
 
@@ -48,16 +48,16 @@ def cost_volume_fwd_tex(
     C: int,
     chunk0: int,
     cl: int,
+    n_chunks: int,
     out: wp.array(dtype=Any),
 ):
-    kb, d, y, x = wp.tid()
     B = depth.shape[0]
     D = depth.shape[1]
     H = depth.shape[2]
     W = depth.shape[3]
     HW = H * W
-    b = kb % B
-    c0 = (chunk0 + kb // B) * CHUNK
+    b, k, d, y, x = _forward_coords(wp.tid(), B, D, H, W, n_chunks, cl)
+    c0 = (chunk0 + k) * CHUNK
     G = (C + 3) // 4
     z = depth[b, d, y, x]
     u = float(x)
@@ -91,7 +91,7 @@ def cost_volume_fwd_tex(
             out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
 
 
-# feature types (of ``ref`` and ``out``); the geometry and the texture are float32
+# feature types (of ``ref`` and ``out``); the geometry and the samples are float32
 TYPES = (wp.float32, wp.bfloat16, wp.float16)
 
 

@@ -1,8 +1,8 @@
 """The planar cost volume's texture-sampled forward: the source texture and its launch.
 
 :func:`forward_texture` computes what ``_cost_volume_warp._forward_planar`` computes, with
-the source views sampled by ``kernels/cost_volume_tex.py`` from one float32 4-channel 2D
-texture (layout in that module's docstring). :func:`sampler` says when it is used: the
+the source views sampled by ``kernels/cost_volume_tex.py`` from one 4-channel 2D texture
+(layout in that module's docstring; float16 texels for 16-bit features, float32 otherwise). :func:`sampler` says when it is used: the
 runtime configuration's ``cv_sampler``, by default for 16-bit (autocast) features on CUDA.
 
 The texture's memory is a CUDA array, outside torch's caching allocator: on CUDA one texture
@@ -26,9 +26,14 @@ MAX_WIDTH = 131072
 MAX_HEIGHT = 65536
 # textures kept per process on CUDA (least recently used dropped first)
 MAX_TEXTURES = 8
+# the default picks the texture for volumes of at least this many entries (B * C * D * H * W):
+# on an H100 it was slower below, where refilling the texture costs more than it saves
+# (0.73-0.88x at 20-32 M entries: the training cases at B = 1, DTU stage 1) and faster above
+# (1.09-1.22x at 79-157 M: DTU stages 2-4; bench/RESULTS.md, twenty-seventh session)
+MIN_VOLUME = 50_000_000
 
 _lock = threading.Lock()
-_cache: OrderedDict[tuple, object] = OrderedDict()
+_cache: OrderedDict[tuple, tuple] = OrderedDict()  # key -> (texture, bytes)
 
 
 def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor) -> str:
@@ -36,13 +41,15 @@ def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor) -> str:
     (ref [B, C, H, W], src [B, V, C, H, W], depth [B, D, H, W]).
 
     The runtime's ``cv_sampler`` when set, else texture for bfloat16 / float16 features on
-    CUDA; exact for float64 geometry (the texture is float32) and for sizes past the
+    CUDA and volumes of at least :data:`MIN_VOLUME` entries; exact for float64 geometry (the texture is float32) and for sizes past the
     texture limits (:func:`fits`), whatever was asked.
     """
     choice = runtime().cv_sampler
-    if choice is None:
-        choice = "texture" if ref.device.type == "cuda" and ref.dtype in (torch.bfloat16, torch.float16) else "exact"
     B, V, C, H, W = src.shape
+    if choice is None:
+        big = B * C * depth.shape[1] * H * W >= MIN_VOLUME
+        half = ref.dtype in (torch.bfloat16, torch.float16)
+        choice = "texture" if ref.device.type == "cuda" and half and big else "exact"
     if choice == "texture" and (depth.dtype != torch.float32 or not fits(B * V, C, H, W)):
         return "exact"
     return choice
@@ -54,19 +61,35 @@ def fits(BV: int, C: int, H: int, W: int) -> bool:
 
 
 def texture_bytes() -> int:
-    """Device bytes held by the cached textures (float32, 4 channels)."""
+    """Device bytes held by the cached textures."""
     with _lock:
-        return sum(t.width * t.height * 16 for t in _cache.values())
+        return sum(nbytes for _, nbytes in _cache.values())
+
+
+# the largest bfloat16 value that float16 holds (float16's own largest is 65504, which
+# bfloat16 rounds to 65536, inf in float16): bfloat16 features beyond it saturate there
+HALF_MAX = 65280.0
+
+
+def texel_dtype(features: torch.dtype) -> torch.dtype:
+    """The texture's type for features of ``features``' type: float16 for 16-bit features
+    (twice the texels a fetch cycle of float32's, half the memory), float32 otherwise.
+    bfloat16 values are float16 values except beyond +-:data:`HALF_MAX`, where they
+    saturate, and below 2^-14 in magnitude, where float16 keeps fewer bits (below 2^-24
+    none): a change smaller than the texture units' own blend rounding for features of a
+    normal size."""
+    return torch.float16 if features in (torch.bfloat16, torch.float16) else torch.float32
 
 
 def _stack(src: torch.Tensor, H: int, W: int) -> torch.Tensor:
-    """[BV * G * (H + 1), W, 4] float32 tiles of ``src`` [BV, C, H, W] (zero rows between,
-    zero channels past C): the texture's texels."""
+    """[BV * G * (H + 1), W, 4] tiles of ``src`` [BV, C, H, W] (zero rows between, zero
+    channels past C) in :func:`texel_dtype`: the texture's texels."""
     BV, C = src.shape[:2]
     G = -(-C // 4)
-    tiles = torch.empty(BV * G, H + 1, W, 4, dtype=torch.float32, device=src.device)
+    dt = texel_dtype(src.dtype)
+    tiles = torch.empty(BV * G, H + 1, W, 4, dtype=dt, device=src.device)
     tiles[:, H].zero_()
-    s = src.to(torch.float32)
+    s = src.clamp(-HALF_MAX, HALF_MAX) if src.dtype == torch.bfloat16 else src
     if 4 * G != C:
         s = torch.nn.functional.pad(s, (0, 0, 0, 0, 0, 4 * G - C))
     tiles[:, :H].copy_(s.view(BV, G, 4, H, W).permute(0, 1, 3, 4, 2).reshape(BV * G, H, W, 4))
@@ -74,26 +97,29 @@ def _stack(src: torch.Tensor, H: int, W: int) -> torch.Tensor:
 
 
 def _texture(wp, texels: torch.Tensor, device: str, stream):
-    """A texture holding ``texels`` (filled on ``stream``); cached per (stream, shape) on CUDA."""
+    """A texture holding ``texels`` (filled on ``stream``); cached per (stream, shape, type)
+    on CUDA."""
     h, w = texels.shape[:2]
+    wdt = wp.float16 if texels.dtype == torch.float16 else wp.float32
     make = lambda: wp.Texture2D(  # noqa: E731
-        width=w, height=h, num_channels=4, dtype=wp.float32, filter_mode=wp.TextureFilterMode.LINEAR,
+        width=w, height=h, num_channels=4, dtype=wdt, filter_mode=wp.TextureFilterMode.LINEAR,
         address_mode=wp.TextureAddressMode.BORDER, normalized_coords=False, device=device)
     if stream is None:
         tex = make()
         tex.copy_from(wp.from_torch(texels))
         return tex
-    key = (device, stream.cuda_stream, h, w)
-    tex = _cache.get(key)
-    if tex is None:
+    key = (device, stream.cuda_stream, h, w, texels.dtype)
+    entry = _cache.get(key)
+    if entry is None:
         if len(_cache) >= MAX_TEXTURES:
             # a launch in flight may still read the texture dropped: wait for the device first
             # (only past MAX_TEXTURES shapes, e.g. a new image size)
             wp.synchronize_device(device)
             while len(_cache) >= MAX_TEXTURES:
                 _cache.popitem(last=False)
-        tex = _cache[key] = make()
+        entry = _cache[key] = (make(), texels.numel() * texels.element_size())
     _cache.move_to_end(key)
+    tex = entry[0]
     # the copy goes on the call's stream, ordered with its launches (no wait on Warp's own stream)
     with wp.ScopedStream(stream, sync_enter=False):
         tex.copy_from(wp.from_torch(texels))
@@ -132,8 +158,9 @@ def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, dep
         tex = _texture(wp, texels, device, stream)
 
         def tile(_i, lo, hi):
-            _launch.launch(k.cost_volume_fwd_tex, ((hi - lo) * B, D, H, W),
-                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last)], like=ref, outputs=[a_out])
+            _launch.launch(k.cost_volume_fwd_tex, (hi - lo) * B * D * H * W,
+                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo], like=ref,
+                           outputs=[a_out])
 
         _launch.run_tiles(tile, chunks, like=ref)
     return out

@@ -172,8 +172,9 @@ def _forward_planar(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     a_dep = _launch.view(depth)
 
     def tile(_i, lo, hi):
-        _launch.launch(k.cost_volume_fwd_planar, ((hi - lo) * B, D, H, W),
-                       [a_ref, a_src, a_rel, a_dep, V, C, lo, int(channels_last)], like=ref, outputs=[a_out])
+        _launch.launch(k.cost_volume_fwd_planar, (hi - lo) * B * D * H * W,
+                       [a_ref, a_src, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo], like=ref,
+                       outputs=[a_out])
 
     _launch.run_tiles(tile, chunks, like=ref)
     return out

@@ -412,13 +412,24 @@ class TestTextureSampler:
     values are checked against the twin by every test above that takes ``layout``."""
 
     @staticmethod
-    def _stand_in(device, dtype, depth_dtype=torch.float32, shape=(1, 2, 8, 10, 12)):
+    def _stand_in(device, dtype, depth_dtype=torch.float32, shape=(1, 2, 32, 240, 320), D=64):
         from types import SimpleNamespace
 
         B, V, C, H, W = shape
         ref = SimpleNamespace(device=torch.device(device), dtype=dtype, shape=(B, C, H, W))
         src = SimpleNamespace(shape=shape)
-        return ref, src, SimpleNamespace(dtype=depth_dtype, shape=(B, 4, H, W))
+        return ref, src, SimpleNamespace(dtype=depth_dtype, shape=(B, D, H, W))
+
+    def test_default_only_for_large_volumes(self):
+        from aramvs.ops import _cost_volume_tex
+
+        with runtime.override(cv_sampler=None):
+            # 32 x 16 x 120 x 160 = 9.8 M entries: below MIN_VOLUME
+            assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16, shape=(1, 2, 32, 120, 160),
+                                                            D=16)) == "exact"
+            with runtime.override(cv_sampler="texture"):  # asked for: whatever the size
+                assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16, shape=(1, 2, 32, 120, 160),
+                                                                D=16)) == "texture"
 
     @pytest.mark.parametrize("device,dtype,want", [
         ("cuda", torch.bfloat16, "texture"), ("cuda", torch.float16, "texture"), ("cuda", torch.float32, "exact"),
@@ -470,6 +481,21 @@ class TestTextureSampler:
             for c in range(C):
                 torch.testing.assert_close(tiles[n, c // 4, :H, :, c % 4], src[n, c], rtol=0, atol=0)
         assert not tiles[:, 1, :H, :, 2:].any()  # channels 6 and 7 do not exist
+
+    def test_16_bit_features_give_half_texels_and_saturate(self):
+        """bf16 features become float16 texels (the same values within float16's range, the
+        largest finite float16 beyond it); float16 features stay as they are."""
+        from aramvs.ops._cost_volume_tex import HALF_MAX, _stack
+
+        src = torch.randn(2, 4, 3, 5).to(torch.bfloat16)
+        src[0, 1, 2, 3], src[1, 0, 0, 0] = 1e6, -3e38
+        texels = _stack(src, 3, 5)
+        assert texels.dtype == torch.float16
+        tiles = texels.view(2, 1, 4, 5, 4)
+        assert tiles[0, 0, 2, 3, 1].item() == HALF_MAX and tiles[1, 0, 0, 0, 0].item() == -HALF_MAX
+        want = src.float().clamp(-HALF_MAX, HALF_MAX).to(torch.float16)
+        torch.testing.assert_close(tiles[:, 0, :3].permute(0, 3, 1, 2), want, rtol=0, atol=0)
+        assert _stack(src.float().to(torch.float16), 3, 5).dtype == torch.float16
 
     @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
     def test_gradients_do_not_depend_on_the_sampler(self, dtype):
