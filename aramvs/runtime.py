@@ -21,6 +21,10 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
   the samples differ from exact ones by up to 1/512 of a neighbour difference). Unset:
   ``texture`` for 16-bit (autocast) features on CUDA, whose own rounding is of that size,
   ``exact`` otherwise. The backward is always exact.
+* ``ARAMVS_CV_SAVE_MEAN`` (``cv_save_mean``): where gradients are wanted, the planar cost
+  volume's forward also keeps the means of its samples (one more volume in the depth's type,
+  float32 under autocast), so that the backward makes one pass over the source views instead
+  of two (``1``/``on``, the default), or recomputes them (``0``/``off``: less memory).
 * ``ARAMVS_CPU_THREADS`` (``cpu_threads``): threads of the tiled Warp CPU launches. Unset:
   torch's intra-op thread count at each call.
 * ``ARAMVS_DIST_TIMEOUT_MIN`` (``dist_timeout_min``): timeout of torchrun collectives, in
@@ -62,6 +66,7 @@ ENV = {
     "cv_layout": "ARAMVS_CV_LAYOUT",
     "cv_chunk": "ARAMVS_CV_CHUNK",
     "cv_sampler": "ARAMVS_CV_SAMPLER",
+    "cv_save_mean": "ARAMVS_CV_SAVE_MEAN",
     "cpu_threads": "ARAMVS_CPU_THREADS",
     "dist_timeout_min": "ARAMVS_DIST_TIMEOUT_MIN",
     "cuda_channels_last": "ARAMVS_CUDA_CHANNELS_LAST",
@@ -82,6 +87,9 @@ class RuntimeConfig:
             compile-time constant of the kernel: it takes effect when the kernels load.
         cv_sampler: "exact" or "texture" for the planar cost volume's forward, or None
             (texture for 16-bit features on CUDA, else exact).
+        cv_save_mean: the planar cost volume's forward keeps its samples' means (one more
+            volume in the depth's type, for training) so that its backward makes one pass
+            over the sources instead of two.
         cpu_threads: threads for tiled Warp CPU launches; None follows
             ``torch.get_num_threads()`` at each call.
         dist_timeout_min: timeout of torchrun collectives in minutes (> 0).
@@ -92,6 +100,7 @@ class RuntimeConfig:
     cv_layout: str | None = None
     cv_chunk: int = 8
     cv_sampler: str | None = None
+    cv_save_mean: bool = True
     cpu_threads: int | None = None
     dist_timeout_min: float = 120.0
     cuda_channels_last: bool = True
@@ -111,6 +120,8 @@ class RuntimeConfig:
         m = self.dist_timeout_min
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) or m <= 0:
             raise ConfigError(f"{_name('dist_timeout_min')} must be a number of minutes > 0, got {m!r}")
+        if not isinstance(self.cv_save_mean, bool):
+            raise ConfigError(f"{_name('cv_save_mean')} must be a bool, got {self.cv_save_mean!r}")
         if not isinstance(self.cuda_channels_last, bool):
             raise ConfigError(f"{_name('cuda_channels_last')} must be a bool, got {self.cuda_channels_last!r}")
 
@@ -133,7 +144,7 @@ class RuntimeConfig:
                 kw[field] = _parse(var, raw, int)
             elif field == "dist_timeout_min":
                 kw[field] = _parse(var, raw, float)
-            elif field == "cuda_channels_last":
+            elif field in ("cuda_channels_last", "cv_save_mean"):
                 kw[field] = _parse_bool(var, raw)
             else:
                 kw[field] = raw

@@ -154,6 +154,21 @@ def _forward_coords(tid: int, B: int, D: int, H: int, W: int, n_chunks: int, cl:
 
 
 @wp.func
+def _store(out: wp.array(dtype=Any), mean: wp.array(dtype=Any), want_mean: int, s: Any, q: Any, inv_n: Any,
+           b: int, c0: int, d: int, pix: int, C: int, D: int, HW: int, cl: int):
+    """The chunk's variances from the sums s and q of its N = 1 / inv_n samples, into ``out``
+    (in its type), and with ``want_mean`` their means into ``mean`` (in the accumulation
+    type, same layout as ``out``): what the backward then need not recompute."""
+    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
+    for i in range(CHUNK):
+        if c0 + i < C:
+            m = s[i] * inv_n
+            out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
+            if want_mean != 0:
+                mean[obase + i * ostep] = m
+
+
+@wp.func
 def _scatter_chunk(grad: wp.array(dtype=Any), base: int, HW: int, c0: int, C: int, coef: Any, w: Any):
     """grad[base + i * HW] += coef[i] * w for the chunk's channels (nothing if w == 0)."""
     if w != type(w)(0.0):
@@ -198,7 +213,9 @@ def cost_volume_fwd_planar(
     chunk0: int,
     cl: int,
     n_chunks: int,
+    want_mean: int,
     out: wp.array(dtype=Any),
+    mean: wp.array(dtype=Any),
 ):
     B = depth.shape[0]
     D = depth.shape[1]
@@ -223,11 +240,7 @@ def cost_volume_fwd_planar(
             s[i] = r
             q[i] = r * r
     s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
-    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
-    for i in range(CHUNK):
-        if c0 + i < C:
-            m = s[i] * inv_n
-            out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
+    _store(out, mean, want_mean, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
 
 
 @wp.kernel
@@ -237,10 +250,14 @@ def cost_volume_bwd_planar(
     rel: wp.array2d(dtype=Any),
     depth: wp.array4d(dtype=Any),
     grad_out: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+    mean: wp.array(dtype=Any),
     V: int,
     C: int,
     chunk0: int,
     cl: int,
+    fwd_cl: int,
+    has_mean: int,
     want_ref: int,
     want_src: int,
     want_depth: int,
@@ -285,11 +302,23 @@ def cost_volume_bwd_planar(
             s[i] = r[i]
             q[i] = r[i] * r[i]
             g[i] = type(z)(grad_out[gbase + i * gstep]) * two_n
-    s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
-    m = s * inv_n
-    for i in range(CHUNK):  # as in the forward: clamped channels get no gradient
-        if not (q[i] * inv_n - m[i] * m[i] >= zero):
-            g[i] = zero
+    m = wp.vector(zero, length=CHUNK)
+    if has_mean != 0:
+        # the forward's means, and its output for the clamp: no gradient where it is not > 0
+        # (clamped, or NaN); an exact zero variance counts as clamped here (its samples are
+        # then all equal, up to rounding, so their gradient is zero or nearly)
+        mbase, mstep = _volume_index(b, c0, d, pix, C, D, HW, fwd_cl)
+        for i in range(CHUNK):
+            if c0 + i < C:
+                m[i] = mean[mbase + i * mstep]
+                if not (type(z)(out[mbase + i * mstep]) > zero):
+                    g[i] = zero
+    else:
+        s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
+        m = s * inv_n
+        for i in range(CHUNK):  # as in the forward: clamped channels get no gradient
+            if not (q[i] * inv_n - m[i] * m[i] >= zero):
+                g[i] = zero
     if want_ref != 0:
         for i in range(CHUNK):
             if c0 + i < C:
@@ -333,10 +362,11 @@ def _declare_overloads() -> None:
         ag = wp.array(dtype=dt)
         a4 = wp.array4d(dtype=dt)
         a2 = wp.array2d(dtype=dt)
-        _launch.declare(cost_volume_fwd_planar, ft, {"ref": af, "src": af, "rel": a2, "depth": a4, "out": af})
+        _launch.declare(cost_volume_fwd_planar, ft,
+                        {"ref": af, "src": af, "rel": a2, "depth": a4, "out": af, "mean": ag})
         _launch.declare(
             cost_volume_bwd_planar, ft,
-            {"ref": af, "src": af, "rel": a2, "depth": a4, "grad_out": af,
+            {"ref": af, "src": af, "rel": a2, "depth": a4, "grad_out": af, "out": af, "mean": ag,
              "grad_ref": ag, "grad_src": ag, "grad_depth": a4},
         )
 

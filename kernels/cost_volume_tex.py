@@ -29,8 +29,8 @@ from typing import Any
 import warp as wp
 
 from . import _launch
-from .cost_volume import _clamp0, _inside, _project
-from .cost_volume_planar import CHUNK, _forward_coords, _volume_index
+from .cost_volume import _inside, _project
+from .cost_volume_planar import CHUNK, _forward_coords, _store
 
 wp.set_module_options({"enable_backward": False})
 
@@ -49,7 +49,9 @@ def cost_volume_fwd_tex(
     chunk0: int,
     cl: int,
     n_chunks: int,
+    want_mean: int,
     out: wp.array(dtype=Any),
+    mean: wp.array(dtype=float),
 ):
     B = depth.shape[0]
     D = depth.shape[1]
@@ -84,11 +86,7 @@ def cost_volume_fwd_tex(
                     for k in range(4):
                         s[g * 4 + k] = s[g * 4 + k] + f[k]
                         q[g * 4 + k] = q[g * 4 + k] + f[k] * f[k]
-    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
-    for i in range(CHUNK):
-        if c0 + i < C:
-            m = s[i] * inv_n
-            out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
+    _store(out, mean, want_mean, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
 
 
 # feature types (of ``ref`` and ``out``); the geometry and the samples are float32

@@ -20,15 +20,17 @@ class TestFromEnv:
     def test_defaults(self):
         assert RuntimeConfig.from_env({}) == RuntimeConfig()
         cfg = RuntimeConfig()
-        assert (cfg.backend, cfg.cv_layout, cfg.cv_chunk, cfg.cv_sampler, cfg.cpu_threads, cfg.dist_timeout_min,
-                cfg.cuda_channels_last) == ("auto", None, 8, None, None, 120.0, True)
+        assert (cfg.backend, cfg.cv_layout, cfg.cv_chunk, cfg.cv_sampler, cfg.cv_save_mean, cfg.cpu_threads,
+                cfg.dist_timeout_min, cfg.cuda_channels_last) == ("auto", None, 8, None, True, None, 120.0, True)
 
     def test_every_variable(self):
         cfg = RuntimeConfig.from_env({"ARAMVS_BACKEND": "torch", "ARAMVS_CV_LAYOUT": "planar",
-                                      "ARAMVS_CV_CHUNK": "16", "ARAMVS_CV_SAMPLER": "texture", "ARAMVS_CPU_THREADS": "3",
+                                      "ARAMVS_CV_CHUNK": "16", "ARAMVS_CV_SAMPLER": "texture",
+                                      "ARAMVS_CV_SAVE_MEAN": "off", "ARAMVS_CPU_THREADS": "3",
                                       "ARAMVS_DIST_TIMEOUT_MIN": "7.5", "ARAMVS_CUDA_CHANNELS_LAST": "off",
                                       "UNRELATED": "x"})
-        assert cfg == RuntimeConfig(backend="torch", cv_layout="planar", cv_chunk=16, cv_sampler="texture", cpu_threads=3,
+        assert cfg == RuntimeConfig(backend="torch", cv_layout="planar", cv_chunk=16, cv_sampler="texture", cv_save_mean=False,
+                                    cpu_threads=3,
                                     dist_timeout_min=7.5, cuda_channels_last=False)
 
     @pytest.mark.parametrize("raw,value", [("1", True), ("On", True), ("true", True), ("0", False),
@@ -41,7 +43,7 @@ class TestFromEnv:
 
     @pytest.mark.parametrize("var,value", [
         ("ARAMVS_BACKEND", "cuda"), ("ARAMVS_CV_LAYOUT", "nhwc"), ("ARAMVS_CV_CHUNK", "5"),
-        ("ARAMVS_CV_CHUNK", "eight"), ("ARAMVS_CV_SAMPLER", "tex"), ("ARAMVS_CPU_THREADS", "0"), ("ARAMVS_CPU_THREADS", "1.5"),
+        ("ARAMVS_CV_CHUNK", "eight"), ("ARAMVS_CV_SAMPLER", "tex"), ("ARAMVS_CV_SAVE_MEAN", "2"), ("ARAMVS_CPU_THREADS", "0"), ("ARAMVS_CPU_THREADS", "1.5"),
         ("ARAMVS_DIST_TIMEOUT_MIN", "-1"), ("ARAMVS_DIST_TIMEOUT_MIN", "nan"), ("ARAMVS_DIST_TIMEOUT_MIN", "soon"),
         ("ARAMVS_CUDA_CHANNELS_LAST", "2"), ("ARAMVS_CUDA_CHANNELS_LAST", "nhwc"),
     ])

@@ -41,9 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="threads writing finished views while the next runs, and as many reading ahead; "
                         "0: read, compute and write one after the other (default: a quarter of the cores, 2 to 4, "
                         "on CUDA; 0 on the CPU)")
-    p.add_argument("--warmup", choices=("auto", "on", "off"), default="auto",
+    p.add_argument("--warmup", action="store_true",
                    help="run the network once on stand-in inputs while the first images are read, so its "
-                        "start-up costs overlap the reads (auto: on CUDA with I/O threads)")
+                        "start-up costs overlap the reads (pays where the first reads are slow; needs I/O threads)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -133,7 +133,7 @@ def run(args) -> int:
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
-                      io_threads=args.io_threads, warmup={"auto": None, "on": True, "off": False}[args.warmup])
+                      io_threads=args.io_threads, warmup=args.warmup)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

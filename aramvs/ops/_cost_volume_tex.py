@@ -36,12 +36,15 @@ _lock = threading.Lock()
 _cache: OrderedDict[tuple, tuple] = OrderedDict()  # key -> (texture, bytes)
 
 
-def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor) -> str:
+def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor, save_mean: bool = False) -> str:
     """"texture" or "exact": how the planar forward samples the sources for these inputs
     (ref [B, C, H, W], src [B, V, C, H, W], depth [B, D, H, W]).
 
     The runtime's ``cv_sampler`` when set, else texture for bfloat16 / float16 features on
-    CUDA and volumes of at least :data:`MIN_VOLUME` entries; exact for float64 geometry (the texture is float32) and for sizes past the
+    CUDA and volumes of at least :data:`MIN_VOLUME` entries where the forward need not keep
+    its means for a backward (``save_mean``: training; the exact forward that keeps them
+    saves the backward more than the texture saves the forward, and a texture forward's
+    backward must recompute them, exactly); exact for float64 geometry (the texture is float32) and for sizes past the
     texture limits (:func:`fits`), whatever was asked.
     """
     choice = runtime().cv_sampler
@@ -49,7 +52,7 @@ def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor) -> str:
     if choice is None:
         big = B * C * depth.shape[1] * H * W >= MIN_VOLUME
         half = ref.dtype in (torch.bfloat16, torch.float16)
-        choice = "texture" if ref.device.type == "cuda" and half and big else "exact"
+        choice = "texture" if ref.device.type == "cuda" and half and big and not save_mean else "exact"
     if choice == "texture" and (depth.dtype != torch.float32 or not fits(B * V, C, H, W)):
         return "exact"
     return choice
@@ -127,9 +130,11 @@ def _texture(wp, texels: torch.Tensor, device: str, stream):
 
 
 def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
-                    out: torch.Tensor, channels_last: bool) -> torch.Tensor:
+                    out: torch.Tensor, channels_last: bool, a_mean, save_mean: bool) -> torch.Tensor:
     """Fill ``out`` [B, C, D, H, W] (contiguous, or channels-last-3d with ``channels_last``)
-    with the variance volume, sources sampled through the texture; returns ``out``.
+    with the variance volume, sources sampled through the texture, and with ``save_mean``
+    the samples' means into ``a_mean`` (a view of a float32 volume in ``out``'s layout, or a
+    stand-in); returns ``out``.
 
     Args:
         ref: [B, C, H, W] contiguous features (float32, bfloat16 or float16).
@@ -159,8 +164,8 @@ def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, dep
 
         def tile(_i, lo, hi):
             _launch.launch(k.cost_volume_fwd_tex, (hi - lo) * B * D * H * W,
-                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo], like=ref,
-                           outputs=[a_out])
+                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo, int(save_mean)],
+                           like=ref, outputs=[a_out, a_mean])
 
         _launch.run_tiles(tile, chunks, like=ref)
     return out

@@ -46,8 +46,11 @@ def cost_volume(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tens
     if lay == "planar":
         ref_feat, src_feats = ref_feat.contiguous(), src_feats.contiguous()
     if direct_call(ref_feat, src_feats, rel, depth):
-        return _cost_volume_impl(ref_feat, src_feats, rel, depth, lay, channels_last)
-    return torch.ops.aramvs.cost_volume(ref_feat, src_feats, rel, depth, lay, channels_last)
+        return _cost_volume_impl(ref_feat, src_feats, rel, depth, lay, channels_last)[0]
+    # for autograd: the planar forward may also keep the samples' means for the backward
+    save = runtime().cv_save_mean and torch.is_grad_enabled() and any(
+        t.requires_grad for t in (ref_feat, src_feats, depth))
+    return torch.ops.aramvs.cost_volume(ref_feat, src_feats, rel, depth, lay, channels_last, save)[0]
 
 
 def _empty_volume(ref: torch.Tensor, D: int, channels_last: bool) -> torch.Tensor:
@@ -153,10 +156,17 @@ def _flat(t: torch.Tensor, name: str):
     return _launch.view(t, (t.numel(),))
 
 
-def _forward_planar(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
+def _volume_view(t: torch.Tensor, channels_last: bool, name: str):
+    """Flat Warp view of a [B, C, D, H, W] volume in its memory order (channels-last-3d or
+    contiguous), what the planar kernels index."""
+    return _flat(t.permute(0, 2, 3, 4, 1) if channels_last else t, name)
+
+
+def _forward_planar(ref, src, rel, depth, channels_last=False, save_mean=False):
+    """(volume, means): with ``save_mean`` also the means of the samples, in the depth's type
+    and the volume's layout (for the backward), else an empty tensor."""
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume_planar as k
-
     from aramvs.ops import _cost_volume_tex
 
     B, C, H, W = ref.shape
@@ -164,23 +174,37 @@ def _forward_planar(ref, src, rel, depth, channels_last=False) -> torch.Tensor:
     D = depth.shape[1]
     chunks = -(-C // k.CHUNK)
     out = _empty_volume(ref, D, channels_last)  # the kernel writes either layout
-    if _cost_volume_tex.sampler(ref, src, depth) == "texture":
-        return _cost_volume_tex.forward_texture(ref, src, rel, depth, out, channels_last)
+    texture = _cost_volume_tex.sampler(ref, src, depth, save_mean) == "texture"
+    # the backward stays exact: it takes means from the exact forward only, and recomputes
+    # them (exactly) after a texture-sampled one
+    save_mean = save_mean and not texture
+    if save_mean:
+        mean = _empty_volume(depth.new_empty(B, C, H, W), D, channels_last)
+        a_mean = _volume_view(mean, channels_last, "the cost volume")
+    else:
+        mean = depth.new_empty(0)
+        a_mean = _launch.view(depth.new_empty(1))  # a stand-in the kernel never writes
+    if texture:
+        _cost_volume_tex.forward_texture(ref, src, rel, depth, out, channels_last, a_mean, False)
+        return out, mean
     a_ref, a_src = _flat(ref, "ref_feat"), _flat(src, "src_feats")
-    a_out = _flat(out.permute(0, 2, 3, 4, 1) if channels_last else out, "the cost volume")
+    a_out = _volume_view(out, channels_last, "the cost volume")
     a_rel = _launch.view(rel)
     a_dep = _launch.view(depth)
 
     def tile(_i, lo, hi):
         _launch.launch(k.cost_volume_fwd_planar, (hi - lo) * B * D * H * W,
-                       [a_ref, a_src, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo], like=ref,
-                       outputs=[a_out])
+                       [a_ref, a_src, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo, int(save_mean)],
+                       like=ref, outputs=[a_out, a_mean])
 
     _launch.run_tiles(tile, chunks, like=ref)
-    return out
+    return out, mean
 
 
-def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth):
+def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth, out=None, mean=None):
+    """Gradients w.r.t. ref, src and depth. With the forward's ``out`` and ``mean`` (its
+    ``save_mean``) the kernel does not recompute the samples' sums: one pass over the
+    sources instead of two."""
     from aramvs.kernels import _launch
     from aramvs.kernels import cost_volume_planar as k
 
@@ -190,6 +214,13 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
     # the kernel reads a channels-last-3d gradient as it is, anything else contiguous
     cl = grad.permute(0, 2, 3, 4, 1).is_contiguous()
     grad_mem = grad.permute(0, 2, 3, 4, 1) if cl else grad.contiguous()
+    has_mean = mean is not None and mean.numel() > 0
+    # the saved volume and means share the forward's layout
+    fwd_cl = has_mean and not mean.is_contiguous()
+    if has_mean:
+        a_out, a_mean = _volume_view(out, fwd_cl, "the cost volume"), _volume_view(mean, fwd_cl, "the cost volume")
+    else:  # stand-ins the kernel never reads
+        a_out, a_mean = _launch.view(ref.new_empty(1)), _launch.view(depth.new_empty(1))
     # feature gradients accumulate in the depth's type (float32 for 16-bit features)
     g_ref = torch.zeros(ref.shape, dtype=depth.dtype, device=ref.device)
     g_src = torch.zeros(src.shape, dtype=depth.dtype, device=src.device)
@@ -203,8 +234,8 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
     def tile(_i, lo, hi):
         _launch.launch(
             k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
-            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], src.shape[1], C, lo, int(cl),
-             int(want_ref), int(want_src), int(want_depth)],
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], a_out, a_mean, src.shape[1], C, lo, int(cl),
+             int(fwd_cl), int(has_mean), int(want_ref), int(want_src), int(want_depth)],
             like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
         )
 
@@ -216,29 +247,37 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth)
 # ----------------------------------------------------------------------------- registration
 
 
-def _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last=False) -> torch.Tensor:
+def _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last=False, save_mean=False):
+    """(volume, means): the means only from the planar layout with ``save_mean`` (else empty)."""
     if layout == "planar":
-        return _forward_planar(ref_feat, src_feats, rel, depth, channels_last)
+        return _forward_planar(ref_feat, src_feats, rel, depth, channels_last, save_mean)
+    none = depth.new_empty(0)
     if ref_feat.dtype != depth.dtype:  # 16-bit features: the vec4 kernels work in the depth's type
         out = _forward_vec4(ref_feat.to(depth.dtype), src_feats.to(depth.dtype), rel, depth, channels_last)
-        return out.to(ref_feat.dtype)
-    return _forward_vec4(ref_feat, src_feats, rel, depth, channels_last)
+        return out.to(ref_feat.dtype), none
+    return _forward_vec4(ref_feat, src_feats, rel, depth, channels_last), none
 
 
 @torch.library.custom_op("aramvs::cost_volume", mutates_args=())
 def _cost_volume_op(ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
-                    layout: str, channels_last: bool = False) -> torch.Tensor:
-    return _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last)
+                    layout: str, channels_last: bool = False,
+                    save_mean: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    return _cost_volume_impl(ref_feat, src_feats, rel, depth, layout, channels_last, save_mean)
 
 
 @_cost_volume_op.register_fake
-def _(ref_feat, src_feats, rel, depth, layout, channels_last=False):
-    return _empty_volume(ref_feat, depth.shape[1], channels_last)
+def _(ref_feat, src_feats, rel, depth, layout, channels_last=False, save_mean=False):
+    out = _empty_volume(ref_feat, depth.shape[1], channels_last)
+    if save_mean and layout == "planar":
+        B, C, H, W = ref_feat.shape
+        return out, _empty_volume(depth.new_empty(B, C, H, W), depth.shape[1], channels_last)
+    return out, depth.new_empty(0)
 
 
-def _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout):
+def _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout,
+                               out=None, mean=None):
     if layout == "planar":
-        return _backward_planar(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth)
+        return _backward_planar(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, out, mean)
     dt = depth.dtype
     g_ref, g_src, g_dep = _backward_vec4(grad.to(dt).contiguous(), ref_feat.to(dt), src_feats.to(dt), rel, depth,
                                          want_ref, want_src, want_depth)
@@ -249,32 +288,38 @@ def _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, 
 def _cost_volume_backward_op(
     grad: torch.Tensor, ref_feat: torch.Tensor, src_feats: torch.Tensor, rel: torch.Tensor,
     depth: torch.Tensor, want_ref: bool, want_src: bool, want_depth: bool, layout: str,
+    out: torch.Tensor, mean: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout)
+    return _cost_volume_backward_impl(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout,
+                                      out, mean)
 
 
 @_cost_volume_backward_op.register_fake
-def _(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout):
+def _(grad, ref_feat, src_feats, rel, depth, want_ref, want_src, want_depth, layout, out, mean):
     return torch.empty_like(ref_feat), torch.empty_like(src_feats), torch.empty_like(depth)
 
 
 def _setup_context(ctx, inputs, output):
     ref_feat, src_feats, rel, depth, layout = inputs[:5]
-    ctx.save_for_backward(ref_feat, src_feats, rel, depth)
+    out, mean = output
+    # the volume itself is kept only with the means (for the clamp test; the 3D convolution
+    # after the op keeps it alive anyway)
+    ctx.save_for_backward(ref_feat, src_feats, rel, depth, out if mean.numel() else mean, mean)
+    ctx.mark_non_differentiable(mean)
     ctx.layout = layout
 
 
-def _backward(ctx, grad):
-    ref_feat, src_feats, rel, depth = ctx.saved_tensors
+def _backward(ctx, grad, _grad_mean):
+    ref_feat, src_feats, rel, depth, out, mean = ctx.saved_tensors
     want_ref, want_src, _, want_depth = ctx.needs_input_grad[:4]
     # the backward implementations take the gradient in any layout (the planar kernel reads
     # a channels-last-3d one as it is); outside torch.compile, on plain tensors, the implementation is called directly (no
     # second custom-op dispatch)
-    direct = direct_backward(grad, ref_feat, src_feats, rel, depth)
+    direct = direct_backward(grad, ref_feat, src_feats, rel, depth, out, mean)
     backward = _cost_volume_backward_impl if direct else torch.ops.aramvs.cost_volume_backward
     g_ref, g_src, g_dep = backward(
         grad, ref_feat, src_feats, rel, depth, bool(want_ref), bool(want_src), bool(want_depth),
-        ctx.layout,
+        ctx.layout, out, mean,
     )
     # one entry per input the op was called with (channels_last may have been left to its default)
     return (g_ref if want_ref else None, g_src if want_src else None, None, g_dep if want_depth else None) \

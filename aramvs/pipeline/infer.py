@@ -62,8 +62,10 @@ class InferConfig:
             cameras and size; :meth:`SceneDataset.stand_in`) while the first view's images
             are read, so that the first use's one-time costs (kernel loading, cuDNN's
             choices, the allocator's first blocks) overlap the reads instead of following
-            them; the outputs are dropped. None (default): on for CUDA with I/O threads,
-            off otherwise (on the CPU a view costs seconds and has no such start-up to hide).
+            them; the outputs are dropped. Off by default: on an H100 with DTU's images the
+            reads took 0.3 s and the start-up 1.6 s, so it saved nothing (134 against 137
+            and 151 against 150 ms a view, bench/RESULTS.md); it pays where the first reads
+            are slow (a network file system) and needs I/O threads to overlap anything.
     """
 
     num_src: int = 4
@@ -75,7 +77,7 @@ class InferConfig:
     views: tuple[int, ...] | None = None
     io_threads: int | None = None
     image_cache_mib: int = 1024
-    warmup: bool | None = None
+    warmup: bool = False
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -90,8 +92,8 @@ class InferConfig:
         if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
                 or self.image_cache_mib < 0:
             raise ConfigError(f"infer: image_cache_mib must be an integer >= 0, got {self.image_cache_mib!r}")
-        if self.warmup is not None and not isinstance(self.warmup, bool):
-            raise ConfigError(f"infer: warmup must be True, False or None, got {self.warmup!r}")
+        if not isinstance(self.warmup, bool):
+            raise ConfigError(f"infer: warmup must be True or False, got {self.warmup!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -229,8 +231,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     writer = Writer(threads, depth=2 * threads)
     clock["setup"] = time.perf_counter() - t_start
     try:
-        warm = config.warmup if config.warmup is not None else (device.type == "cuda" and threads > 0)
-        if warm and todo:
+        if config.warmup and todo:
             reader.start()  # the first views' reads run while the network warms up
             t_warm = time.perf_counter()
             _warm_up(model, ds, todo[0], device, config)

@@ -155,7 +155,8 @@ class TestHomographyWarpVariance:
         rel = relative_projections(inp["ref_proj"], inp["src_projs"])[:, :, :3, :].reshape(-1, 12).contiguous()
         args = (inp["ref_feat"].requires_grad_(), inp["src_feats"].requires_grad_(), rel, inp["depth"].requires_grad_(),
                 layout)
-        for extra in ((), (True,)):  # channels_last left to its default, and set
+        # channels_last and save_mean left to their defaults, and set
+        for extra in ((), (True,), (True, True), (False, True)):
             torch.library.opcheck(torch.ops.aramvs.cost_volume.default, args + extra,
                                   test_utils=("test_schema", "test_autograd_registration", "test_faketensor"))
 
@@ -298,25 +299,32 @@ class TestHomographyWarpVariance:
         rel = relative_projections(inp["ref_proj"], inp["src_projs"], dtype=torch.float64)
         rel = rel[:, :, :3, :].reshape(-1, 12).contiguous()
         args = (inp["ref_feat"], inp["src_feats"], rel, inp["depth"])
-        out = torch.ops.aramvs.cost_volume(*args, layout_name)
+        out, mean = torch.ops.aramvs.cost_volume(*args, layout_name, False, True)
+        assert mean.numel() == (out.numel() if layout_name == "planar" else 0)  # only planar keeps means
+        none = out.new_empty(0)
         grad = torch.randn(out.shape, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
-        full = torch.ops.aramvs.cost_volume_backward(grad, *args, True, True, True, layout_name)
+        full = torch.ops.aramvs.cost_volume_backward(grad, *args, True, True, True, layout_name, none, none)
         assert all(bool(g.abs().sum() > 0) for g in full)
+        # with the forward's means: the same gradients from one pass over the sources
+        saved = torch.ops.aramvs.cost_volume_backward(grad, *args, True, True, True, layout_name, out, mean)
+        for a, b in zip(saved, full):
+            torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
         for want in ((False, False, True), (True, False, False), (False, True, False)):
-            part = torch.ops.aramvs.cost_volume_backward(grad, *args, *want, layout_name)
-            for w, p, f in zip(want, part, full):
-                if w:
-                    torch.testing.assert_close(p, f, rtol=1e-12, atol=1e-12)
-                else:
-                    assert not bool(p.abs().any())
+            for o, m in ((none, none), (out, mean)):
+                part = torch.ops.aramvs.cost_volume_backward(grad, *args, *want, layout_name, o, m)
+                for w, p, f in zip(want, part, full):
+                    if w:
+                        torch.testing.assert_close(p, f, rtol=1e-12, atol=1e-12)
+                    else:
+                        assert not bool(p.abs().any())
         # and autograd passes the flags: only the depth requires a gradient here
         seen = []
         real = _cost_volume_warp._backward_planar if layout_name == "planar" else _cost_volume_warp._backward_vec4
         name = "_backward_planar" if layout_name == "planar" else "_backward_vec4"
 
-        def spy(grad_, ref, src, rel_, depth, want_ref, want_src, want_depth):
+        def spy(grad_, ref, src, rel_, depth, want_ref, want_src, want_depth, *saved):
             seen.append((want_ref, want_src, want_depth))
-            return real(grad_, ref, src, rel_, depth, want_ref, want_src, want_depth)
+            return real(grad_, ref, src, rel_, depth, want_ref, want_src, want_depth, *saved)
 
         depth = inp["depth"].clone().requires_grad_()
         mp = pytest.MonkeyPatch()
@@ -420,6 +428,14 @@ class TestTextureSampler:
         src = SimpleNamespace(shape=shape)
         return ref, src, SimpleNamespace(dtype=depth_dtype, shape=(B, D, H, W))
 
+    def test_default_not_where_the_means_are_kept(self):
+        from aramvs.ops import _cost_volume_tex
+
+        with runtime.override(cv_sampler=None):
+            assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16), save_mean=True) == "exact"
+        with runtime.override(cv_sampler="texture"):
+            assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16), save_mean=True) == "texture"
+
     def test_default_only_for_large_volumes(self):
         from aramvs.ops import _cost_volume_tex
 
@@ -497,19 +513,25 @@ class TestTextureSampler:
         torch.testing.assert_close(tiles[:, 0, :3].permute(0, 3, 1, 2), want, rtol=0, atol=0)
         assert _stack(src.float().to(torch.float16), 3, 5).dtype == torch.float16
 
+    @pytest.mark.parametrize("save_mean", [True, False])
     @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
-    def test_gradients_do_not_depend_on_the_sampler(self, dtype):
-        """The backward is the exact kernel's whichever sampler made the forward."""
+    def test_gradients_do_not_depend_on_the_sampler(self, dtype, save_mean):
+        """The backward is exact whichever sampler made the forward: after a texture forward
+        it recomputes the means (none are kept from it), else it may take the exact
+        forward's (cv_save_mean)."""
         case = SMALL[4]
         grads = {}
         for sampler in ("exact", "texture"):
             inputs = make_inputs(case, dtype=dtype, seed=5, requires_grad=True)
-            with runtime.override(cv_layout="planar", cv_sampler=sampler):
+            with runtime.override(cv_layout="planar", cv_sampler=sampler, cv_save_mean=save_mean):
                 out = homography_warp_variance(**inputs, backend="warp")
                 g = torch.randn(out.shape, generator=torch.Generator().manual_seed(6)).to(out.dtype)
                 grads[sampler] = torch.autograd.grad(out, (inputs["ref_feat"], inputs["src_feats"], inputs["depth"]), g)
         for a, b in zip(grads["exact"], grads["texture"]):
-            torch.testing.assert_close(a, b, rtol=0, atol=0)
+            if save_mean:  # the exact forward's means against recomputed ones: rounding apart
+                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+            else:
+                torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
 def test_ring_cameras_look_at_origin():

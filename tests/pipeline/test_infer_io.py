@@ -317,9 +317,9 @@ class TestInferIOThreads:
         outs = {}
         for n in (0, 3):
             outs[n] = tmp_path / f"io{n}"
-            # with threads also the warm-up (the CPU default leaves it off)
+            # with threads also the warm-up (off by default)
             assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(outs[n]),
-                        "--io-threads", str(n), "--warmup", "on" if n else "auto", *ARGS]) == 0
+                        "--io-threads", str(n), *(["--warmup"] if n else []), *ARGS]) == 0
             printed = capsys.readouterr().out
             assert "end to end" in printed and "ms a view" in printed and "waiting for writes" in printed
             warm = float(printed.split("warm-up beside the first reads ")[1].split(" s")[0])
@@ -349,7 +349,7 @@ class TestInferIOThreads:
                            progress=False, timings=t)
         assert set(t) == {"setup", "setup_scene", "setup_model", "warmup", "read_wait", "network", "write_wait",
                           "drain", "total"}
-        assert t["warmup"] == 0.0  # the CPU default: no warm-up
+        assert t["warmup"] == 0.0  # off by default
         assert all(v >= 0 for v in t.values())
         assert t["setup_scene"] + t["setup_model"] <= t["setup"] + 1e-9
         parts = t["setup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
@@ -483,6 +483,8 @@ class TestInferIOThreads:
 
         with pytest.raises(ConfigError, match="warmup"):
             InferConfig(warmup="yes")
+        with pytest.raises(ConfigError, match="warmup"):
+            InferConfig(warmup=None)
 
     def test_stand_in_is_the_item_without_its_images(self, scene):
         from aramvs.data.datasets import SceneDataset
