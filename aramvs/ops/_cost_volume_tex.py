@@ -26,11 +26,12 @@ MAX_WIDTH = 131072
 MAX_HEIGHT = 65536
 # textures kept per process on CUDA (least recently used dropped first)
 MAX_TEXTURES = 8
-# the default picks the texture for volumes of at least this many entries (B * C * D * H * W):
-# on an H100 it was slower below, where refilling the texture costs more than it saves
-# (0.73-0.88x at 20-32 M entries: the training cases at B = 1, DTU stage 1) and faster above
-# (1.09-1.22x at 79-157 M: DTU stages 2-4; bench/RESULTS.md, twenty-seventh session)
-MIN_VOLUME = 50_000_000
+# the default picks the texture where there are at least this many source samples
+# (V * B * C * D * H * W): on an H200 (bench/RESULTS.md, twenty-seventh session, float16
+# texels) it was 1.27-2.51x faster than the exact forward at the DTU cases (1 + 6 views,
+# 118-944 M samples) and 0.83-1.13x at the training cases (1 + 2 views, 42-63 M), where
+# refilling the texture costs about what it saves
+MIN_SAMPLES = 100_000_000
 
 _lock = threading.Lock()
 _cache: OrderedDict[tuple, tuple] = OrderedDict()  # key -> (texture, bytes)
@@ -41,7 +42,7 @@ def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor, save_mean
     (ref [B, C, H, W], src [B, V, C, H, W], depth [B, D, H, W]).
 
     The runtime's ``cv_sampler`` when set, else texture for bfloat16 / float16 features on
-    CUDA and volumes of at least :data:`MIN_VOLUME` entries where the forward need not keep
+    CUDA with at least :data:`MIN_SAMPLES` source samples where the forward need not keep
     its means for a backward (``save_mean``: training; the exact forward that keeps them
     saves the backward more than the texture saves the forward, and a texture forward's
     backward must recompute them, exactly); exact for float64 geometry (the texture is float32) and for sizes past the
@@ -50,7 +51,7 @@ def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor, save_mean
     choice = runtime().cv_sampler
     B, V, C, H, W = src.shape
     if choice is None:
-        big = B * C * depth.shape[1] * H * W >= MIN_VOLUME
+        big = V * B * C * depth.shape[1] * H * W >= MIN_SAMPLES
         half = ref.dtype in (torch.bfloat16, torch.float16)
         choice = "texture" if ref.device.type == "cuda" and half and big and not save_mean else "exact"
     if choice == "texture" and (depth.dtype != torch.float32 or not fits(B * V, C, H, W)):

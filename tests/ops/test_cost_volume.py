@@ -436,11 +436,11 @@ class TestTextureSampler:
         with runtime.override(cv_sampler="texture"):
             assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16), save_mean=True) == "texture"
 
-    def test_default_only_for_large_volumes(self):
+    def test_default_only_for_many_samples(self):
         from aramvs.ops import _cost_volume_tex
 
         with runtime.override(cv_sampler=None):
-            # 32 x 16 x 120 x 160 = 9.8 M entries: below MIN_VOLUME
+            # 2 views x 32 x 16 x 120 x 160 = 19.7 M source samples: below MIN_SAMPLES
             assert _cost_volume_tex.sampler(*self._stand_in("cuda", torch.bfloat16, shape=(1, 2, 32, 120, 160),
                                                             D=16)) == "exact"
             with runtime.override(cv_sampler="texture"):  # asked for: whatever the size
