@@ -20,7 +20,9 @@ Variables (field of :class:`RuntimeConfig`: meaning, default):
   GPU's texture units blend the four taps; their bilinear weights have 8 fractional bits, so
   the samples differ from exact ones by up to 1/512 of a neighbour difference). Unset:
   ``texture`` for 16-bit (autocast) features on CUDA, whose own rounding is of that size,
-  ``exact`` otherwise. The backward is always exact.
+  where enough source samples pay for the texture's refill and no backward follows
+  (``aramvs.ops._cost_volume_tex.sampler``), ``exact`` otherwise. The backward is always
+  exact.
 * ``ARAMVS_CV_SAVE_MEAN`` (``cv_save_mean``): where gradients are wanted, the planar cost
   volume's forward also keeps the means of its samples (one more volume in the depth's type,
   float32 under autocast), so that the backward makes one pass over the source views instead
@@ -86,7 +88,8 @@ class RuntimeConfig:
         cv_chunk: channels per thread of the planar cost-volume kernel (4, 8, 16 or 32). A
             compile-time constant of the kernel: it takes effect when the kernels load.
         cv_sampler: "exact" or "texture" for the planar cost volume's forward, or None
-            (texture for 16-bit features on CUDA, else exact).
+            (texture for 16-bit features on CUDA in inference with enough samples, else
+            exact).
         cv_save_mean: the planar cost volume's forward keeps its samples' means (one more
             volume in the depth's type, for training) so that its backward makes one pass
             over the sources instead of two.
