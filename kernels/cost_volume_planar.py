@@ -23,7 +23,10 @@ system of a GPU:
   and written and without that cast.
 * The volume is written, and its gradient read, contiguous or channels-last-3d (``cl``), as
   the consumer wants it: no copy after the launch.
-* The backward recomputes the samples; the source-feature gradient is scattered with atomics
+* The forward can also write the samples' means (``want_mean``, for training), which the
+  backward then reads instead of recomputing them in a first pass over the sources (given
+  the forward's output too, for the clamp). Either way the backward re-samples the sources
+  once for the gradients; the source-feature gradient is scattered with atomics
   (neighbouring threads hit neighbouring addresses, so the atomics of a warp coalesce); the
   depth gradient of each chunk goes to its own plane of a [n_chunks * B, D, H, W] buffer
   (plain stores, summed over the chunks afterwards), so no atomics touch it.
@@ -102,10 +105,8 @@ def _tap4(src: wp.array(dtype=Any), o: int, o00: int, o10: int, o01: int, o11: i
     kx0); taps outside the image are exactly zero.
 
     The selects stay even where all four taps are inside. Kernels that skipped them there
-    behind a branch (with this session's other changes: 16-bit reads, channels-last index)
-    ran stage 2 1.25x slower forward and 1.6x backward than the kernels before them on an
-    H200 (bench/RESULTS.md, twenty-sixth session); the branch is the likely cause, not
-    isolated, and these kernels without it have not run on a GPU yet.
+    behind a branch ran stage 2 1.25x slower forward and 1.6x backward on an H200
+    (bench/RESULTS.md, twenty-sixth session; the branch the likely cause, not isolated).
     """
     f00 = _in(type(kx0)(src[o + o00]), kx0, ky0)
     f10 = _in(type(kx0)(src[o + o10]), kx1, ky0)
