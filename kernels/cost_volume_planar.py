@@ -155,6 +155,21 @@ def _forward_coords(tid: int, B: int, D: int, H: int, W: int, n_chunks: int, cl:
 
 
 @wp.func
+def _ref_sums(ref: wp.array(dtype=Any), b: int, c0: int, pix: int, C: int, HW: int, zero: Any):
+    """(s, q): the chunk's reference features at pixel ``pix`` and their squares, in the
+    accumulation type (that of ``zero``), as the sums the source samples are added to."""
+    s = wp.vector(zero, length=CHUNK)
+    q = wp.vector(zero, length=CHUNK)
+    rbase = (b * C + c0) * HW + pix
+    for i in range(CHUNK):
+        if c0 + i < C:
+            r = type(zero)(ref[rbase + i * HW])
+            s[i] = r
+            q[i] = r * r
+    return s, q
+
+
+@wp.func
 def _store(out: wp.array(dtype=Any), mean: wp.array(dtype=Any), want_mean: int, s: Any, q: Any, inv_n: Any,
            b: int, c0: int, d: int, pix: int, C: int, D: int, HW: int, cl: int):
     """The chunk's variances from the sums s and q of its N = 1 / inv_n samples, into ``out``
@@ -231,15 +246,8 @@ def cost_volume_fwd_planar(
     u = type(z)(float(x))
     v = type(z)(float(y))
     inv_n = one / type(z)(float(V + 1))
-    s = wp.vector(zero, length=CHUNK)
-    q = wp.vector(zero, length=CHUNK)
     pix = y * W + x
-    rbase = (b * C + c0) * HW + pix
-    for i in range(CHUNK):
-        if c0 + i < C:
-            r = type(z)(ref[rbase + i * HW])
-            s[i] = r
-            q[i] = r * r
+    s, q = _ref_sums(ref, b, c0, pix, C, HW, zero)
     s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
     _store(out, mean, want_mean, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
 

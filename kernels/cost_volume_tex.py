@@ -30,7 +30,7 @@ import warp as wp
 
 from . import _launch
 from .cost_volume import _inside, _project
-from .cost_volume_planar import CHUNK, _forward_coords, _store
+from .cost_volume_planar import CHUNK, _forward_coords, _ref_sums, _store
 
 wp.set_module_options({"enable_backward": False})
 
@@ -65,15 +65,8 @@ def cost_volume_fwd_tex(
     u = float(x)
     v = float(y)
     inv_n = 1.0 / float(V + 1)
-    s = wp.vector(0.0, length=CHUNK)
-    q = wp.vector(0.0, length=CHUNK)
     pix = y * W + x
-    rbase = (b * C + c0) * HW + pix
-    for i in range(CHUNK):
-        if c0 + i < C:
-            r = float(ref[rbase + i * HW])
-            s[i] = r
-            q[i] = r * r
+    s, q = _ref_sums(ref, b, c0, pix, C, HW, 0.0)
     for j in range(V):
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
