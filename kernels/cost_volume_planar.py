@@ -170,18 +170,26 @@ def _ref_sums(ref: wp.array(dtype=Any), b: int, c0: int, pix: int, C: int, HW: i
 
 
 @wp.func
-def _store(out: wp.array(dtype=Any), mean: wp.array(dtype=Any), want_mean: int, s: Any, q: Any, inv_n: Any,
-           b: int, c0: int, d: int, pix: int, C: int, D: int, HW: int, cl: int):
+def _store(out: wp.array(dtype=Any), s: Any, q: Any, inv_n: Any, b: int, c0: int, d: int, pix: int, C: int,
+           D: int, HW: int, cl: int):
     """The chunk's variances from the sums s and q of its N = 1 / inv_n samples, into ``out``
-    (in its type), and with ``want_mean`` their means into ``mean`` (in the accumulation
-    type, same layout as ``out``): what the backward then need not recompute."""
+    (in its type)."""
     obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
     for i in range(CHUNK):
         if c0 + i < C:
             m = s[i] * inv_n
             out[obase + i * ostep] = out.dtype(_clamp0(q[i] * inv_n - m * m))
-            if want_mean != 0:
-                mean[obase + i * ostep] = m
+
+
+@wp.func
+def _store_mean(mean: wp.array(dtype=Any), s: Any, inv_n: Any, b: int, c0: int, d: int, pix: int, C: int,
+                D: int, HW: int, cl: int):
+    """The chunk's means (in the accumulation type, in the volume's layout): what the
+    backward then need not recompute."""
+    obase, ostep = _volume_index(b, c0, d, pix, C, D, HW, cl)
+    for i in range(CHUNK):
+        if c0 + i < C:
+            mean[obase + i * ostep] = s[i] * inv_n
 
 
 @wp.func
@@ -249,7 +257,9 @@ def cost_volume_fwd_planar(
     pix = y * W + x
     s, q = _ref_sums(ref, b, c0, pix, C, HW, zero)
     s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
-    _store(out, mean, want_mean, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
+    _store(out, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
+    if want_mean != 0:
+        _store_mean(mean, s, inv_n, b, c0, d, pix, C, D, HW, cl)
 
 
 @wp.kernel

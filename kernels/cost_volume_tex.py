@@ -20,7 +20,8 @@ On CUDA the blend weights are the hardware's 8-bit fixed-point fractions: a samp
 from the exact one by at most 1/512 of the difference between neighbouring taps (per axis).
 That is the size of bfloat16's own rounding, which is why ``aramvs.runtime``'s ``cv_sampler``
 picks this kernel by default only for 16-bit features. Channels past C in the last group are
-zeros in the texture and are not written.
+zeros in the texture and are not written. It keeps no means for a backward (the exact forward
+does, ``want_mean``): after it the backward recomputes them, exactly.
 """
 from __future__ import annotations
 
@@ -49,9 +50,7 @@ def cost_volume_fwd_tex(
     chunk0: int,
     cl: int,
     n_chunks: int,
-    want_mean: int,
     out: wp.array(dtype=Any),
-    mean: wp.array(dtype=float),
 ):
     B = depth.shape[0]
     D = depth.shape[1]
@@ -79,7 +78,7 @@ def cost_volume_fwd_tex(
                     for k in range(4):
                         s[g * 4 + k] = s[g * 4 + k] + f[k]
                         q[g * 4 + k] = q[g * 4 + k] + f[k] * f[k]
-    _store(out, mean, want_mean, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
+    _store(out, s, q, inv_n, b, c0, d, pix, C, D, HW, cl)
 
 
 # feature types (of ``ref`` and ``out``); the geometry and the samples are float32

@@ -131,11 +131,9 @@ def _texture(wp, texels: torch.Tensor, device: str, stream):
 
 
 def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, depth: torch.Tensor,
-                    out: torch.Tensor, channels_last: bool, a_mean, save_mean: bool) -> torch.Tensor:
+                    out: torch.Tensor, channels_last: bool) -> torch.Tensor:
     """Fill ``out`` [B, C, D, H, W] (contiguous, or channels-last-3d with ``channels_last``)
-    with the variance volume, sources sampled through the texture, and with ``save_mean``
-    the samples' means into ``a_mean`` (a view of a float32 volume in ``out``'s layout, or a
-    stand-in); returns ``out``.
+    with the variance volume, sources sampled through the texture; returns ``out``.
 
     Args:
         ref: [B, C, H, W] contiguous features (float32, bfloat16 or float16).
@@ -165,8 +163,8 @@ def forward_texture(ref: torch.Tensor, src: torch.Tensor, rel: torch.Tensor, dep
 
         def tile(_i, lo, hi):
             _launch.launch(k.cost_volume_fwd_tex, (hi - lo) * B * D * H * W,
-                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo, int(save_mean)],
-                           like=ref, outputs=[a_out, a_mean])
+                           [a_ref, tex, a_rel, a_dep, V, C, lo, int(channels_last), hi - lo],
+                           like=ref, outputs=[a_out])
 
         _launch.run_tiles(tile, chunks, like=ref)
     return out

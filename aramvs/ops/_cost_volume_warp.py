@@ -6,7 +6,9 @@ registrations, so it traces under torch.compile). Two kernel layouts compute the
 volume: channels-last ``vec4`` (``kernels/cost_volume.py``) and channel-planar
 (``kernels/cost_volume_planar.py``); :func:`layout` picks one per device. The planar
 forward may sample the sources through a texture instead (``_cost_volume_tex.py``, by
-default for 16-bit features on CUDA); its backward is always the exact one.
+default in inference with 16-bit features on CUDA); where gradients are wanted the exact
+planar forward also keeps the samples' means (``cv_save_mean``), so its backward makes one
+pass over the sources. The backward is always exact.
 
 Inputs arrive checked from :func:`aramvs.ops.homography_warp_variance` (contiguous for the
 planar layout; the vec4 layout repacks the features channels-last itself, so channels-last
@@ -178,15 +180,15 @@ def _forward_planar(ref, src, rel, depth, channels_last=False, save_mean=False):
     # the backward stays exact: it takes means from the exact forward only, and recomputes
     # them (exactly) after a texture-sampled one
     save_mean = save_mean and not texture
+    if texture:
+        _cost_volume_tex.forward_texture(ref, src, rel, depth, out, channels_last)
+        return out, depth.new_empty(0)
     if save_mean:
         mean = _empty_volume(depth.new_empty(B, C, H, W), D, channels_last)
         a_mean = _volume_view(mean, channels_last, "the cost volume")
     else:
         mean = depth.new_empty(0)
         a_mean = _launch.view(depth.new_empty(1))  # a stand-in the kernel never writes
-    if texture:
-        _cost_volume_tex.forward_texture(ref, src, rel, depth, out, channels_last, a_mean, False)
-        return out, mean
     a_ref, a_src = _flat(ref, "ref_feat"), _flat(src, "src_feats")
     a_out = _volume_view(out, channels_last, "the cost volume")
     a_rel = _launch.view(rel)
