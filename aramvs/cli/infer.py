@@ -41,9 +41,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="threads writing finished views while the next runs, and as many reading ahead; "
                         "0: read, compute and write one after the other (default: a quarter of the cores, 2 to 4, "
                         "on CUDA; 0 on the CPU)")
-    p.add_argument("--warmup", action="store_true",
-                   help="run the network once on stand-in inputs while the first images are read, so its "
-                        "start-up costs overlap the reads (pays where the first reads are slow; needs I/O threads)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -110,13 +107,11 @@ def resolve_device(name: str):
 
 def timing_line(t: dict) -> str:
     """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings)."""
-    warm = t.get("warmup", 0.0)
-    other = t["total"] - t["setup"] - warm - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
+    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
         split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
-    return (f"  of which: setup {t['setup']:.2f} s{split}, warm-up beside the first reads {warm:.2f} s, "
-            f"waiting for reads {t['read_wait']:.2f} s, network "
+    return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
             f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
             f"copies and checks {max(other, 0.0):.2f} s")
 
@@ -133,7 +128,7 @@ def run(args) -> int:
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
-                      io_threads=args.io_threads, warmup=args.warmup)
+                      io_threads=args.io_threads)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-import torch
 from torch.utils.data import Dataset
 
 from aramvs.data._items import SourceSampling, build_item
@@ -138,21 +137,6 @@ class SceneDataset(Dataset):
         """The image files item ``index`` reads, reference first (e.g. to start decoding
         them early)."""
         return [v.image for v in self._views(index)[3]]
-
-    def stand_in(self, index: int) -> dict:
-        """The network inputs of item ``index`` with zero images, read from no image file:
-        ``images`` [V, 3, H, W] zeros and the item's own ``intrinsics``, ``extrinsics`` and
-        ``depth_range``, so the same shapes and geometry as ``self[index]`` (e.g. to warm a
-        network up while the real images are read)."""
-        k, _, _, views = self._views(index)
-        plan = self.plans[k]
-        cam = views[0].camera
-        return {
-            "images": torch.zeros(len(views), 3, *plan.out_hw),
-            "intrinsics": torch.from_numpy(np.stack([plan.intrinsics(v.camera.K) for v in views]).astype(np.float32)),
-            "extrinsics": torch.from_numpy(np.stack([v.camera.E for v in views]).astype(np.float32)),
-            "depth_range": torch.tensor((cam.depth_min, cam.depth_max), dtype=torch.float32),
-        }
 
     def __getitem__(self, index: int) -> dict:
         k, ref, scene, views = self._views(index)

@@ -58,14 +58,6 @@ class InferConfig:
         image_cache_mib: decoded images kept for the next references (each image of a
             scene is then read about once, not once per reference that uses it); at least
             two references' images are kept whatever the size.
-        warmup: run the network once on stand-in inputs (zero images, the first view's
-            cameras and size; :meth:`SceneDataset.stand_in`) while the first view's images
-            are read, so that the first use's one-time costs (kernel loading, cuDNN's
-            choices, the allocator's first blocks) overlap the reads instead of following
-            them; the outputs are dropped. Off by default: on an H100 with DTU's images the
-            reads took 0.3 s and the start-up 1.6 s, so it saved nothing (134 against 137
-            and 151 against 150 ms a view, bench/RESULTS.md); it pays where the first reads
-            are slow (a network file system) and needs I/O threads to overlap anything.
     """
 
     num_src: int = 4
@@ -77,7 +69,6 @@ class InferConfig:
     views: tuple[int, ...] | None = None
     io_threads: int | None = None
     image_cache_mib: int = 1024
-    warmup: bool = False
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -92,8 +83,6 @@ class InferConfig:
         if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
                 or self.image_cache_mib < 0:
             raise ConfigError(f"infer: image_cache_mib must be an integer >= 0, got {self.image_cache_mib!r}")
-        if not isinstance(self.warmup, bool):
-            raise ConfigError(f"infer: warmup must be True or False, got {self.warmup!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -179,10 +168,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         timings: if given, filled with where the wall time went, in seconds: ``setup``
             (opening the scene, the output folder, moving the model; of it ``setup_scene``,
             the scene and the folder, and ``setup_model``, the model moved to the device,
-            which on CUDA starts the device's context), ``warmup`` (the network's
-            stand-in pass while the first reads run, see ``InferConfig.warmup``; 0 without
-            it), ``read_wait`` (the loop waiting for the next item, after the warm-up; the
-            reading itself without I/O threads),
+            which on CUDA starts the device's context), ``read_wait`` (the
+            loop waiting for the next item; the reading itself without I/O threads),
             ``network`` (the views' network times), ``write_wait`` (blocked on the writers'
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the copies to the
@@ -198,7 +185,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         peak_mb, size.
     """
     t_start = time.perf_counter()
-    clock = {"warmup": 0.0, "read_wait": 0.0, "network": 0.0, "write_wait": 0.0, "drain": 0.0}
+    clock = {"read_wait": 0.0, "network": 0.0, "write_wait": 0.0, "drain": 0.0}
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
@@ -231,11 +218,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     writer = Writer(threads, depth=2 * threads)
     clock["setup"] = time.perf_counter() - t_start
     try:
-        if config.warmup and todo:
-            reader.start()  # the first views' reads run while the network warms up
-            t_warm = time.perf_counter()
-            _warm_up(model, ds, todo[0], device, config)
-            clock["warmup"] = time.perf_counter() - t_warm
         t_wait = time.perf_counter()
         for i, item in reader:
             clock["read_wait"] += time.perf_counter() - t_wait
@@ -402,18 +384,6 @@ def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
     # the cost volume's cached source textures live outside torch's allocator: added whole
     peak = (torch.cuda.max_memory_allocated(device) + cached_texture_bytes()) / 2**20 if device.type == "cuda" else None
     return res, secs, peak
-
-
-def _warm_up(model, ds, index: int, device: torch.device, config: InferConfig) -> None:
-    """One network pass on item ``index``'s stand-in inputs (same shapes, cameras and
-    settings; zero images), its outputs dropped. The memory check runs first, so a view too
-    large is refused with the usual message rather than failing in the warm-up."""
-    _, vid, _ = ds.items[index]
-    inputs = ds.stand_in(index)
-    n, _, H, W = inputs["images"].shape
-    _check_memory(vid, H, W, n, model, device, config.memory_fraction)
-    res, _, _ = _run_network(model, inputs, device, config.amp, vid)
-    del res
 
 
 def _view_arrays(item: dict, plan, res: dict, config: InferConfig) -> dict:

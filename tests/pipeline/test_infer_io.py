@@ -212,35 +212,6 @@ class TestPrefetcher:
         p.close()
         assert got == [0, 1]
 
-    def test_start_reads_before_the_iteration(self):
-        """start() submits the first depth + 1 reads at once (the loop's first item is then
-        read while the caller does other work); the iteration still yields each item once."""
-        started = threading.Event()
-        loaded = []
-
-        def load(i):
-            loaded.append(i)
-            started.set()
-            return i
-
-        p = Prefetcher(load, range(6), depth=2)
-        p.start()
-        assert started.wait(5)  # before anything asked the iterator for an item
-        deadline = time.time() + 5
-        while len(loaded) < 3 and time.time() < deadline:
-            time.sleep(0.01)
-        assert sorted(loaded) == [0, 1, 2]
-        assert [i for i, _ in p] == list(range(6))
-        assert sorted(loaded) == list(range(6))
-        p.close()
-
-    def test_start_without_threads_reads_nothing(self):
-        loaded = []
-        p = Prefetcher(lambda i: loaded.append(i) or i, range(3), depth=0)
-        p.start()
-        assert loaded == []
-        assert [i for i, _ in p] == [0, 1, 2]
-
     def test_close_stops_early(self):
         loaded = []
         p = Prefetcher(lambda i: loaded.append(i) or i, range(100), depth=2)
@@ -317,13 +288,10 @@ class TestInferIOThreads:
         outs = {}
         for n in (0, 3):
             outs[n] = tmp_path / f"io{n}"
-            # with threads also the warm-up (off by default)
             assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(outs[n]),
-                        "--io-threads", str(n), *(["--warmup"] if n else []), *ARGS]) == 0
+                        "--io-threads", str(n), *ARGS]) == 0
             printed = capsys.readouterr().out
             assert "end to end" in printed and "ms a view" in printed and "waiting for writes" in printed
-            warm = float(printed.split("warm-up beside the first reads ")[1].split(" s")[0])
-            assert (warm > 0) == (n > 0)
         a, b = _files(outs[0]), _files(outs[3])
         assert len([k for k in a if k.endswith(".pfm")]) == 12
         assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
@@ -347,9 +315,8 @@ class TestInferIOThreads:
         t: dict = {}
         recs = infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=threads, previews=False),
                            progress=False, timings=t)
-        assert set(t) == {"setup", "setup_scene", "setup_model", "warmup", "read_wait", "network", "write_wait",
-                          "drain", "total"}
-        assert t["warmup"] == 0.0  # off by default
+        assert set(t) == {"setup", "setup_scene", "setup_model", "read_wait", "network", "write_wait", "drain",
+                          "total"}
         assert all(v >= 0 for v in t.values())
         assert t["setup_scene"] + t["setup_model"] <= t["setup"] + 1e-9
         parts = t["setup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
@@ -435,69 +402,6 @@ class TestInferIOThreads:
         assert ds.image_reader.misses == len(ds.scenes[0].views)
         tiny = _open_scene(Path(scene), Path(scene).parent / "o", InferConfig(num_src=2, image_cache_mib=0))
         assert tiny.image_reader.capacity == 2 * 3  # two references' views whatever the budget
-
-    def test_warm_up_runs_once_beside_the_first_reads_and_changes_nothing(self, scene, ckpt, tmp_path, monkeypatch):
-        """warmup=True: one extra network pass, on zero images with the first view's cameras
-        and size, before the first view; it is timed apart, the first reads are already under
-        way while it runs, and the files are the same as without it."""
-        import aramvs.pipeline.infer as infer_mod
-        from aramvs.checkpoint import build_model, load_checkpoint
-        from aramvs.cli.infer import timing_line
-        from aramvs.pipeline.infer import InferConfig, infer_scene
-
-        model = build_model(load_checkpoint(ckpt), backend="torch").eval()
-        calls, events = [], []
-        real_run, real_start = infer_mod._run_network, infer_mod.Prefetcher.start
-
-        def run(model, item, *a):
-            calls.append((float(item["images"].abs().sum()), tuple(item["images"].shape)))
-            events.append("run")
-            return real_run(model, item, *a)
-
-        def start(self):
-            events.append("start")
-            return real_start(self)
-
-        monkeypatch.setattr(infer_mod, "_run_network", run)
-        monkeypatch.setattr(infer_mod.Prefetcher, "start", start)
-        t: dict = {}
-        cfg = dict(num_src=2, io_threads=2, previews=False)
-        infer_scene(scene, model, tmp_path / "warm", InferConfig(**cfg, warmup=True), progress=False, timings=t)
-        assert len(calls) == 7  # the warm-up, then the six views
-        total, shape = calls[0]
-        assert total == 0.0 and shape == calls[1][1]
-        assert events[:2] == ["start", "run"]  # the first reads were submitted before the warm-up
-        assert all(c[0] > 0 for c in calls[1:])
-        assert t["warmup"] > 0 and "warm-up beside the first reads" in timing_line(t)
-        parts = t["setup"] + t["warmup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
-        assert parts <= t["total"] + 1e-6
-        calls.clear()
-        infer_scene(scene, model, tmp_path / "cold", InferConfig(**cfg, warmup=False), progress=False)
-        assert len(calls) == 6
-        a, b = _files(tmp_path / "warm"), _files(tmp_path / "cold")
-        assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
-
-    def test_bad_warmup(self):
-        from aramvs.errors import ConfigError
-        from aramvs.pipeline.infer import InferConfig
-
-        with pytest.raises(ConfigError, match="warmup"):
-            InferConfig(warmup="yes")
-        with pytest.raises(ConfigError, match="warmup"):
-            InferConfig(warmup=None)
-
-    def test_stand_in_is_the_item_without_its_images(self, scene):
-        from aramvs.data.datasets import SceneDataset
-
-        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64, max_size=96)
-        for i in (0, 3):
-            item, fake = ds[i], ds.stand_in(i)
-            assert fake.keys() == {"images", "intrinsics", "extrinsics", "depth_range"}
-            assert fake["images"].shape == item["images"].shape and not fake["images"].any()
-            assert fake["images"].dtype == item["images"].dtype
-            for k in ("intrinsics", "extrinsics", "depth_range"):
-                assert fake[k].dtype == item[k].dtype
-                torch.testing.assert_close(fake[k], item[k], rtol=0, atol=0)
 
     def test_depth_maps_are_what_the_network_gave(self, scene, ckpt, tmp_path):
         """The host arrays handed to the writer threads are copies cut to the valid window,
