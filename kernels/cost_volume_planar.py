@@ -262,94 +262,22 @@ def cost_volume_fwd_planar(
         _store_mean(mean, s, inv_n, b, c0, d, pix, C, D, HW, cl)
 
 
-@wp.kernel
-def cost_volume_bwd_planar(
-    ref: wp.array(dtype=Any),
-    src: wp.array(dtype=Any),
-    rel: wp.array2d(dtype=Any),
-    depth: wp.array4d(dtype=Any),
-    grad_out: wp.array(dtype=Any),
-    out: wp.array(dtype=Any),
-    mean: wp.array(dtype=Any),
-    V: int,
-    C: int,
-    chunk0: int,
-    cl: int,
-    fwd_cl: int,
-    has_mean: int,
-    want_ref: int,
-    want_src: int,
-    want_depth: int,
-    grad_ref: wp.array(dtype=Any),
-    grad_src: wp.array(dtype=Any),
-    grad_depth: wp.array4d(dtype=Any),
-):
-    """Gradients of the chunk's channels; grad_depth [n_chunks * B, D, H, W] gets its plane.
-
-    With out = mean(f^2) - mean(f)^2 over the N = V + 1 views, d out / d f_i = 2/N (f_i - m),
-    and zero where the forward clamped a negative variance to zero. ``grad_out`` is laid out
-    as the forward's output (``cl``); grad_ref and grad_src are in the accumulation type (the
-    depth's) whatever the features' type: grad_ref is accumulated and grad_src scattered with
-    atomics (both must start at zero); grad_depth[chunk * B + b] is stored.
-    """
-    kb, d, y, x = wp.tid()
-    B = depth.shape[0]
-    D = depth.shape[1]
-    H = depth.shape[2]
-    W = depth.shape[3]
-    HW = H * W
-    b = kb % B
-    chunk = chunk0 + kb // B
-    c0 = chunk * CHUNK
-    z = depth[b, d, y, x]
-    zero = type(z)(0.0)
+@wp.func
+def _grad_pass(src: wp.array(dtype=Any), rel: wp.array2d(dtype=Any), b: int, V: int, C: int, c0: int, u: Any,
+               v: Any, z: Any, H: int, W: int, g: Any, m: Any, want_src: int, grad_src: wp.array(dtype=Any)):
+    """The backward's pass over the V source views: scatters the chunk's source gradients
+    (``want_src``) and returns the depth gradient, from g = 2/N dL/dout (zero where clamped)
+    and the samples' means m."""
     one = type(z)(1.0)
-    u = type(z)(float(x))
-    v = type(z)(float(y))
-    inv_n = one / type(z)(float(V + 1))
-    two_n = type(z)(2.0) * inv_n
-    pix = y * W + x
-    rbase = (b * C + c0) * HW + pix
-    gbase, gstep = _volume_index(b, c0, d, pix, C, D, HW, cl)
-    r = wp.vector(zero, length=CHUNK)
-    g = wp.vector(zero, length=CHUNK)
-    s = wp.vector(zero, length=CHUNK)
-    q = wp.vector(zero, length=CHUNK)
-    for i in range(CHUNK):
-        if c0 + i < C:
-            r[i] = type(z)(ref[rbase + i * HW])
-            s[i] = r[i]
-            q[i] = r[i] * r[i]
-            g[i] = type(z)(grad_out[gbase + i * gstep]) * two_n
-    m = wp.vector(zero, length=CHUNK)
-    if has_mean != 0:
-        # the forward's means, and its output for the clamp: no gradient where it is not > 0
-        # (clamped, or NaN); an exact zero variance counts as clamped here (its samples are
-        # then all equal, up to rounding, so their gradient is zero or nearly)
-        mbase, mstep = _volume_index(b, c0, d, pix, C, D, HW, fwd_cl)
-        for i in range(CHUNK):
-            if c0 + i < C:
-                m[i] = mean[mbase + i * mstep]
-                if not (type(z)(out[mbase + i * mstep]) > zero):
-                    g[i] = zero
-    else:
-        s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
-        m = s * inv_n
-        for i in range(CHUNK):  # as in the forward: clamped channels get no gradient
-            if not (q[i] * inv_n - m[i] * m[i] >= zero):
-                g[i] = zero
-    if want_ref != 0:
-        for i in range(CHUNK):
-            if c0 + i < C:
-                wp.atomic_add(grad_ref, rbase + i * HW, g[i] * (r[i] - m[i]))
-    gz = zero
+    HW = H * W
+    gz = type(z)(0.0)
     for j in range(V):
         row = b * V + j
         sx, sy, p2, dxdz, dydz = _project(rel, row, u, v, z)
         if _inside(sx, sy, p2, W, H):
             o00, o10, o01, o11, ax, ay, kx0, kx1, ky0, ky1 = _taps(sx, sy, H, W)
             base = (row * C + c0) * HW
-            coef = wp.vector(zero, length=CHUNK)
+            coef = wp.vector(type(z)(0.0), length=CHUNK)
             for i in range(CHUNK):
                 if c0 + i < C:
                     f00, f10, f01, f11 = _tap4(src, base + i * HW, o00, o10, o01, o11, kx0, kx1, ky0, ky1)
@@ -366,6 +294,127 @@ def cost_volume_bwd_planar(
                 _scatter_chunk(grad_src, base + o10, HW, c0, C, coef, ax * (one - ay) * kx1 * ky0)
                 _scatter_chunk(grad_src, base + o01, HW, c0, C, coef, (one - ax) * ay * kx0 * ky1)
                 _scatter_chunk(grad_src, base + o11, HW, c0, C, coef, ax * ay * kx1 * ky1)
+    return gz
+
+
+@wp.kernel
+def cost_volume_bwd_planar(
+    ref: wp.array(dtype=Any),
+    src: wp.array(dtype=Any),
+    rel: wp.array2d(dtype=Any),
+    depth: wp.array4d(dtype=Any),
+    grad_out: wp.array(dtype=Any),
+    V: int,
+    C: int,
+    chunk0: int,
+    cl: int,
+    want_ref: int,
+    want_src: int,
+    want_depth: int,
+    grad_ref: wp.array(dtype=Any),
+    grad_src: wp.array(dtype=Any),
+    grad_depth: wp.array4d(dtype=Any),
+):
+    """Gradients of the chunk's channels; grad_depth [n_chunks * B, D, H, W] gets its plane.
+
+    With out = mean(f^2) - mean(f)^2 over the N = V + 1 views, d out / d f_i = 2/N (f_i - m),
+    and zero where the forward clamped a negative variance to zero. ``grad_out`` is laid out
+    as the forward's output (``cl``); grad_ref and grad_src are in the accumulation type (the
+    depth's) whatever the features' type: grad_ref is accumulated and grad_src scattered with
+    atomics (both must start at zero); grad_depth[chunk * B + b] is stored. The samples'
+    sums are recomputed in a first pass over the sources (:func:`cost_volume_bwd_planar_saved`
+    takes the forward's means instead).
+    """
+    kb, d, y, x = wp.tid()
+    B = depth.shape[0]
+    D = depth.shape[1]
+    H = depth.shape[2]
+    W = depth.shape[3]
+    HW = H * W
+    b = kb % B
+    chunk = chunk0 + kb // B
+    c0 = chunk * CHUNK
+    z = depth[b, d, y, x]
+    zero = type(z)(0.0)
+    u = type(z)(float(x))
+    v = type(z)(float(y))
+    inv_n = type(z)(1.0) / type(z)(float(V + 1))
+    two_n = type(z)(2.0) * inv_n
+    pix = y * W + x
+    rbase = (b * C + c0) * HW + pix
+    gbase, gstep = _volume_index(b, c0, d, pix, C, D, HW, cl)
+    s, q = _ref_sums(ref, b, c0, pix, C, HW, zero)
+    g = wp.vector(zero, length=CHUNK)
+    for i in range(CHUNK):
+        if c0 + i < C:
+            g[i] = type(z)(grad_out[gbase + i * gstep]) * two_n
+    s, q = _sum_views(src, rel, b, V, C, c0, u, v, z, H, W, s, q)
+    m = s * inv_n
+    for i in range(CHUNK):  # as in the forward: clamped channels get no gradient
+        if not (q[i] * inv_n - m[i] * m[i] >= zero):
+            g[i] = zero
+    if want_ref != 0:
+        for i in range(CHUNK):
+            if c0 + i < C:
+                wp.atomic_add(grad_ref, rbase + i * HW, g[i] * (type(z)(ref[rbase + i * HW]) - m[i]))
+    gz = _grad_pass(src, rel, b, V, C, c0, u, v, z, H, W, g, m, want_src, grad_src)
+    if want_depth != 0:
+        grad_depth[chunk * B + b, d, y, x] = gz
+
+
+@wp.kernel
+def cost_volume_bwd_planar_saved(
+    ref: wp.array(dtype=Any),
+    src: wp.array(dtype=Any),
+    rel: wp.array2d(dtype=Any),
+    depth: wp.array4d(dtype=Any),
+    grad_out: wp.array(dtype=Any),
+    out: wp.array(dtype=Any),
+    mean: wp.array(dtype=Any),
+    V: int,
+    C: int,
+    chunk0: int,
+    cl: int,
+    fwd_cl: int,
+    want_ref: int,
+    want_src: int,
+    want_depth: int,
+    grad_ref: wp.array(dtype=Any),
+    grad_src: wp.array(dtype=Any),
+    grad_depth: wp.array4d(dtype=Any),
+):
+    """:func:`cost_volume_bwd_planar` from the forward's ``out`` and ``mean`` (its
+    ``want_mean``, laid out as ``fwd_cl``): one pass over the sources, and no sums held in
+    registers (a GPU then keeps more threads in flight). No gradient where ``out`` is not > 0
+    (clamped, or NaN); an exact zero variance counts as clamped here (its samples are then
+    all equal, up to rounding, so their gradient is zero or nearly).
+    """
+    kb, d, y, x = wp.tid()
+    B = depth.shape[0]
+    D = depth.shape[1]
+    H = depth.shape[2]
+    W = depth.shape[3]
+    HW = H * W
+    b = kb % B
+    chunk = chunk0 + kb // B
+    c0 = chunk * CHUNK
+    z = depth[b, d, y, x]
+    zero = type(z)(0.0)
+    two_n = type(z)(2.0) / type(z)(float(V + 1))
+    pix = y * W + x
+    rbase = (b * C + c0) * HW + pix
+    gbase, gstep = _volume_index(b, c0, d, pix, C, D, HW, cl)
+    mbase, mstep = _volume_index(b, c0, d, pix, C, D, HW, fwd_cl)
+    g = wp.vector(zero, length=CHUNK)
+    m = wp.vector(zero, length=CHUNK)
+    for i in range(CHUNK):
+        if c0 + i < C:
+            m[i] = mean[mbase + i * mstep]
+            if type(z)(out[mbase + i * mstep]) > zero:
+                g[i] = type(z)(grad_out[gbase + i * gstep]) * two_n
+            if want_ref != 0:
+                wp.atomic_add(grad_ref, rbase + i * HW, g[i] * (type(z)(ref[rbase + i * HW]) - m[i]))
+    gz = _grad_pass(src, rel, b, V, C, c0, type(z)(float(x)), type(z)(float(y)), z, H, W, g, m, want_src, grad_src)
     if want_depth != 0:
         grad_depth[chunk * B + b, d, y, x] = gz
 
@@ -385,6 +434,11 @@ def _declare_overloads() -> None:
                         {"ref": af, "src": af, "rel": a2, "depth": a4, "out": af, "mean": ag})
         _launch.declare(
             cost_volume_bwd_planar, ft,
+            {"ref": af, "src": af, "rel": a2, "depth": a4, "grad_out": af,
+             "grad_ref": ag, "grad_src": ag, "grad_depth": a4},
+        )
+        _launch.declare(
+            cost_volume_bwd_planar_saved, ft,
             {"ref": af, "src": af, "rel": a2, "depth": a4, "grad_out": af, "out": af, "mean": ag,
              "grad_ref": ag, "grad_src": ag, "grad_depth": a4},
         )

@@ -219,10 +219,8 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth,
     has_mean = mean is not None and mean.numel() > 0
     # the saved volume and means share the forward's layout
     fwd_cl = has_mean and not mean.is_contiguous()
-    if has_mean:
-        a_out, a_mean = _volume_view(out, fwd_cl, "the cost volume"), _volume_view(mean, fwd_cl, "the cost volume")
-    else:  # stand-ins the kernel never reads
-        a_out, a_mean = _launch.view(ref.new_empty(1)), _launch.view(depth.new_empty(1))
+    saved = [_volume_view(out, fwd_cl, "the cost volume"), _volume_view(mean, fwd_cl, "the cost volume")] \
+        if has_mean else []
     # feature gradients accumulate in the depth's type (float32 for 16-bit features)
     g_ref = torch.zeros(ref.shape, dtype=depth.dtype, device=ref.device)
     g_src = torch.zeros(src.shape, dtype=depth.dtype, device=src.device)
@@ -233,11 +231,14 @@ def _backward_planar(grad, ref, src, rel, depth, want_ref, want_src, want_depth,
              dep=_launch.view(depth), grad=_flat(grad_mem, "the cost-volume gradient"),
              g_ref=_flat(g_ref, "ref_feat"), g_src=_flat(g_src, "src_feats"), g_dep=_launch.view(g_dep))
 
+    kernel = k.cost_volume_bwd_planar_saved if has_mean else k.cost_volume_bwd_planar
+    layout_args = [int(cl), int(fwd_cl)] if has_mean else [int(cl)]
+
     def tile(_i, lo, hi):
         _launch.launch(
-            k.cost_volume_bwd_planar, ((hi - lo) * B, D, H, W),
-            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], a_out, a_mean, src.shape[1], C, lo, int(cl),
-             int(fwd_cl), int(has_mean), int(want_ref), int(want_src), int(want_depth)],
+            kernel, ((hi - lo) * B, D, H, W),
+            [a["ref"], a["src"], a["rel"], a["dep"], a["grad"], *saved, src.shape[1], C, lo, *layout_args,
+             int(want_ref), int(want_src), int(want_depth)],
             like=ref, outputs=[a["g_ref"], a["g_src"], a["g_dep"]],
         )
 
