@@ -19,7 +19,8 @@ kernels; x outside the image is the texture's own border.
 On CUDA the blend weights are the hardware's 8-bit fixed-point fractions: a sample differs
 from the exact one by at most 1/512 of the difference between neighbouring taps (per axis).
 That is the size of bfloat16's own rounding, which is why ``aramvs.runtime``'s ``cv_sampler``
-picks this kernel by default only for 16-bit features. Channels past C in the last group are
+picks this kernel by default only for 16-bit features (and only in inference, see
+``aramvs/ops/_cost_volume_tex.sampler``). Channels past C in the last group are
 zeros in the texture and are not written. It keeps no means for a backward (the exact forward
 does, ``want_mean``): after it the backward recomputes them, exactly.
 """

@@ -2,8 +2,10 @@
 
 :func:`forward_texture` computes what ``_cost_volume_warp._forward_planar`` computes, with
 the source views sampled by ``kernels/cost_volume_tex.py`` from one 4-channel 2D texture
-(layout in that module's docstring; float16 texels for 16-bit features, float32 otherwise). :func:`sampler` says when it is used: the
-runtime configuration's ``cv_sampler``, by default for 16-bit (autocast) features on CUDA.
+(layout in that module's docstring; float16 texels for 16-bit features, float32 otherwise).
+:func:`sampler` says when it is used: the runtime configuration's ``cv_sampler``, by default
+in inference with 16-bit (autocast) features on CUDA and at least :data:`MIN_SAMPLES`
+source samples.
 
 The texture's memory is a CUDA array, outside torch's caching allocator: on CUDA one texture
 per (stream, shape) is kept (a few per model, one per stage; least recently used dropped
