@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="threads writing finished views while the next runs, and as many reading ahead; "
                         "0: read, compute and write one after the other (default: a quarter of the cores, 2 to 4, "
                         "on CUDA; 0 on the CPU)")
+    p.add_argument("--feature-cache-mib", type=int, default=1024,
+                   help="network: keep the feature maps of views later references use, up to this many MiB on the "
+                        "device, so each image's features are computed about once (default 1024; 0: every reference "
+                        "computes its views' features itself)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -111,9 +115,13 @@ def timing_line(t: dict) -> str:
     split = ""
     if "setup_scene" in t and "setup_model" in t:
         split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
+    feats = ""
+    if "features_computed" in t:
+        n = t["features_computed"] + t["features_reused"]
+        feats = f"; features computed for {t['features_computed']} of {n} views used"
     return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
             f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
-            f"copies and checks {max(other, 0.0):.2f} s")
+            f"copies and checks {max(other, 0.0):.2f} s{feats}")
 
 
 def run(args) -> int:
@@ -128,7 +136,7 @@ def run(args) -> int:
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
-                      io_threads=args.io_threads)
+                      io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

@@ -133,6 +133,13 @@ class SceneDataset(Dataset):
         scene = self.scenes[k]
         return k, ref, scene, [scene.views[v] for v in [ref] + srcs]
 
+    def view_ids(self, index: int) -> list[int]:
+        """The view ids item ``index`` uses, reference first (the order of its images)."""
+        k, ref, srcs = self.items[index]
+        if self.num_src is not None:
+            srcs = self.sampling.pick(srcs, self.num_src, index, self.epoch)
+        return [ref] + list(srcs)
+
     def image_paths(self, index: int) -> list[Path]:
         """The image files item ``index`` reads, reference first (e.g. to start decoding
         them early)."""

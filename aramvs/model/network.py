@@ -65,8 +65,19 @@ class ARAIMVSNet(nn.Module):
         for stage in self.stages:
             stage.backend = value
 
+    def extract_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """The four stages' feature maps of ``images`` [M, 3, H, W], coarse to fine:
+        [M, C_k, H/s_k, W/s_k] for s_k = 8, 4, 2, 1 (``config.feature_channels``).
+
+        Each image's maps depend on that image alone (in eval mode), so inference over a
+        scene computes them once per image and hands them to :meth:`forward` for every
+        reference that uses the image (:mod:`aramvs.pipeline.infer`).
+        """
+        return self.features(images)
+
     def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, extrinsics: torch.Tensor,
-                depth_range: torch.Tensor, *, num_stages: int = 4) -> dict:
+                depth_range: torch.Tensor, *, num_stages: int = 4,
+                features: list[torch.Tensor] | None = None) -> dict:
         """Depth of the reference view (view 0) of each batch item.
 
         Args:
@@ -76,6 +87,10 @@ class ARAIMVSNet(nn.Module):
             extrinsics: [B, N, 4, 4] world-to-camera.
             depth_range: [B, 2] (min, max) of the reference camera, 0 < min < max.
             num_stages: run stages 1..num_stages only (1-4; the authors' curriculum).
+            features: the views' feature maps, as ``extract_features`` returns them for
+                ``images.reshape(B * N, 3, H, W)`` (at least ``num_stages`` of the four):
+                given, the feature network is not run (eval mode only: in training
+                BatchNorm would see other batches).
 
         Returns:
             dict with
@@ -99,7 +114,11 @@ class ARAIMVSNet(nn.Module):
         B, N, _, H, W = images.shape
         dtype = images.dtype
         depth_range = depth_range.to(dtype)
-        feats = self.features(images.reshape(B * N, 3, H, W))
+        if features is None:
+            feats = self.features(images.reshape(B * N, 3, H, W))
+        else:
+            self._check_features(features, B * N, H, W, num_stages, images.device)
+            feats = features
         projs = stage_projections(intrinsics.double(), extrinsics.double(), STAGE_STRIDES)
 
         out: dict = {"stages": [], "num_stages": num_stages}
@@ -170,6 +189,21 @@ class ARAIMVSNet(nn.Module):
         self._check_values(intrinsics, extrinsics, depth_range)
         if self.training and any(m.training for m in self.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)):
             self._check_batchnorm_sizes(B, H, W, num_stages)  # not with frozen BatchNorm (eval mode)
+
+    def _check_features(self, features, M: int, H: int, W: int, num_stages: int, device) -> None:
+        if self.training:
+            raise ValueError("features: precomputed feature maps are for eval mode only (model.eval())")
+        if not isinstance(features, (list, tuple)) or len(features) < num_stages:
+            raise ValueError(f"features must be a list of at least {num_stages} feature maps (coarse to fine), "
+                             f"got {type(features).__name__} of length {len(features) if hasattr(features, '__len__') else '-'}")
+        for k in range(num_stages):
+            f, s, C = features[k], STAGE_STRIDES[k], self.config.feature_channels[k]
+            want = (M, C, H // s, W // s)
+            if not isinstance(f, torch.Tensor) or tuple(f.shape) != want:
+                got = list(f.shape) if isinstance(f, torch.Tensor) else type(f).__name__
+                raise ValueError(f"features[{k}] must be [B * N, C, H/{s}, W/{s}] = {list(want)}, got {got}")
+            if f.device != device:
+                raise ValueError(f"features[{k}] is on {f.device} but images are on {device}")
 
     @staticmethod
     def _check_values(intrinsics, extrinsics, depth_range) -> None:

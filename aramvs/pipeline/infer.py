@@ -13,7 +13,8 @@ Output folder (a scene layout of its own, so fusion needs nothing else):
 Every file is written atomically; a view whose depth and confidence maps exist is skipped,
 so an interrupted run resumed with the same command finishes the job and gives the same
 files as an uninterrupted one. Under torchrun the views are sharded across ranks. Reading
-and writing overlap the network (``InferConfig.io_threads``).
+and writing overlap the network (``InferConfig.io_threads``), and each image's feature maps
+are computed once for all the references that use it (``InferConfig.feature_cache_mib``).
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ import torch
 from aramvs.errors import ConfigError, ResourceError
 from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.ops.startup import load_kernels_async
+from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
 
 
@@ -58,6 +60,12 @@ class InferConfig:
         image_cache_mib: decoded images kept for the next references (each image of a
             scene is then read about once, not once per reference that uses it); at least
             two references' images are kept whatever the size.
+        feature_cache_mib: the network's feature maps of views that later references use,
+            kept on the device up to this size (:mod:`aramvs.pipeline._infer_features`):
+            each image's features are then computed about once per scene instead of once
+            per reference using it, one image at a time. 0: every reference runs the whole
+            network on its views (one batch), nothing reused across references. Dropped
+            when the device runs short of memory for a view.
     """
 
     num_src: int = 4
@@ -69,6 +77,7 @@ class InferConfig:
     views: tuple[int, ...] | None = None
     io_threads: int | None = None
     image_cache_mib: int = 1024
+    feature_cache_mib: int = 1024
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -83,6 +92,9 @@ class InferConfig:
         if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
                 or self.image_cache_mib < 0:
             raise ConfigError(f"infer: image_cache_mib must be an integer >= 0, got {self.image_cache_mib!r}")
+        if isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int) \
+                or self.feature_cache_mib < 0:
+            raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -173,7 +185,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             ``network`` (the views' network times), ``write_wait`` (blocked on the writers'
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the copies to the
-            host and the checks between.
+            host and the checks between. With the feature cache also the counts
+            ``features_computed`` and ``features_reused`` (views).
         on_view: if given, called as ``on_view(view, outputs, window)`` for every view
             inferred now (not those skipped as done), with the network's output dict (batch
             size 1, on the device) and the (rows, columns) slices of the image inside the
@@ -216,15 +229,24 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     ds.image_reader.start_decoders(threads)
     reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
+    features = _feature_cache(model, ds, todo, config)
     clock["setup"] = time.perf_counter() - t_start
     try:
         t_wait = time.perf_counter()
-        for i, item in reader:
+        for step, (i, item) in enumerate(reader):
             clock["read_wait"] += time.perf_counter() - t_wait
             _, vid, srcs = ds.items[i]
             n, _, H, W = item["images"].shape
-            _check_memory(vid, H, W, n, model, device, config.memory_fraction)
-            res, secs, peak = _run_network(model, item, device, config.amp, vid)
+            try:
+                _check_memory(vid, H, W, n, model, device, config.memory_fraction)
+            except ResourceError:
+                if features is None or not features.nbytes:
+                    raise
+                features.clear()  # the held feature maps give way; the view itself must fit
+                features.capacity_bytes = 0
+                _check_memory(vid, H, W, n, model, device, config.memory_fraction)
+            computed = features.computed if features is not None else None
+            res, secs, peak = _run_network(model, item, device, config.amp, vid, features, step)
             clock["network"] += secs
             arrays = _view_arrays(item, ds.plan(i), res, config)
             if on_view is not None:
@@ -232,6 +254,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             del res
             rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
                    "sources": list(srcs), "device": str(device)}
+            if features is not None:
+                rec["features_computed"] = features.computed - computed
             records[i] = rec
             t_submit = time.perf_counter()
             writer.submit(vid, partial(_write_view, out, vid, arrays, scene.views[vid].camera, config),
@@ -245,6 +269,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         writer.finish()
         clock["drain"] = time.perf_counter() - t_drain
         clock["total"] = time.perf_counter() - t_start
+        if features is not None:
+            clock["features_computed"], clock["features_reused"] = features.computed, features.reused
         if timings is not None:
             timings.update(clock)
     finally:
@@ -255,6 +281,13 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         if bar is not None:
             bar.close()
     return [records[i] for i in indices]
+
+
+def _feature_cache(model, ds, todo: list[int], config: InferConfig) -> FeatureCache | None:
+    """The feature cache of this run's items (None: off, or a method without features)."""
+    if not config.feature_cache_mib or not hasattr(model, "extract_features"):
+        return None
+    return FeatureCache(model.extract_features, [ds.view_ids(i) for i in todo], config.feature_cache_mib << 20)
 
 
 def _reader(ds, indices, pin: bool, threads: int) -> Prefetcher:
@@ -362,8 +395,11 @@ def _check_memory(vid: int, H: int, W: int, n: int, model, device: torch.device,
             f"free on {device}; lower --max-size, --num-src or --planes")
 
 
-def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
-    """(network outputs, seconds, peak MiB on CUDA or None) of one item."""
+def _run_network(model, item: dict, device: torch.device, amp: str, vid: int,
+                 features: FeatureCache | None = None, step: int = 0):
+    """(network outputs, seconds, peak MiB on CUDA or None) of one item; with ``features``
+    (item ``step`` of its schedule) the views' feature maps come from the cache (those not
+    held are computed, inside the timed window)."""
     batch = {k: (v.unsqueeze(0).to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v)
              for k, v in item.items()}
     if device.type == "cuda":
@@ -373,7 +409,8 @@ def _run_network(model, item: dict, device: torch.device, amp: str, vid: int):
     try:
         with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
                                if amp == "bf16" and device.type == "cuda" else nullcontext()):
-            res = model(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"])
+            extra = {} if features is None else {"features": features.features(step, batch["images"][0])}
+            res = model(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"], **extra)
     except torch.cuda.OutOfMemoryError:
         n, _, H, W = item["images"].shape
         raise ResourceError(f"view {vid}: out of GPU memory at {W}x{H} with {n} views and planes "

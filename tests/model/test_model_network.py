@@ -167,6 +167,36 @@ class TestARAIMVSNet:
         assert not a.requires_grad
         torch.testing.assert_close(a, b)
 
+    def test_precomputed_features_give_the_same_result(self):
+        """Eval mode: each image's features alone (as inference over a scene reuses them),
+        handed to forward, give what the feature network inside forward gives."""
+        torch.manual_seed(8)
+        model = ARAIMVSNet(_tiny()).eval()
+        images, K, E, dr = _inputs(2, 3, 64, 64, seed=8)
+        with torch.no_grad():
+            want = model(images, K, E, dr)
+            per_image = [model.extract_features(images.reshape(6, 3, 64, 64)[i:i + 1]) for i in range(6)]
+            feats = [torch.cat([f[k] for f in per_image]) for k in range(4)]
+            got = model(images, K, E, dr, features=feats)
+            two = model(images, K, E, dr, num_stages=2, features=feats[:2])
+        for key in ("depth", "sigma", "confidence", "confidence_per_stage"):
+            torch.testing.assert_close(got[key], want[key], rtol=1e-5, atol=1e-4)
+        assert two["depth"].shape == (2, 16, 16)
+
+    def test_precomputed_feature_errors(self):
+        model = ARAIMVSNet(_tiny()).eval()
+        images, K, E, dr = _inputs(1, 3, 64, 64)
+        with torch.no_grad():
+            feats = model.extract_features(images[0])
+            with pytest.raises(ValueError, match="at least 4 feature maps"):
+                model(images, K, E, dr, features=feats[:3])
+            with pytest.raises(ValueError, match=r"features\[2\] must be \[B \* N, C, H/2, W/2\] = \[3, 8, 32, 32\]"):
+                model(images, K, E, dr, features=feats[:2] + [feats[2][:2]] + feats[3:])
+            with pytest.raises(ValueError, match=r"features\[0\] must be"):
+                model(images, K, E, dr, features=[None] + feats[1:])
+        with pytest.raises(ValueError, match="eval mode only"):
+            model.train()(images, K, E, dr, features=feats)
+
     def test_parameter_count(self):
         model = ARAIMVSNet(ModelConfig())
         n = count_parameters(model)

@@ -1,0 +1,113 @@
+"""Each image's feature maps computed once per scene in :func:`aramvs.pipeline.infer.infer_scene`.
+
+A view is the reference of one item and a source of several others (DTU's 1 + 6 setting
+uses every image about seven times), and in eval mode an image's ASPFNet maps depend on the
+image alone. :class:`FeatureCache` keeps the maps of the views still to come on the device
+and runs the feature network only for the views of an item it does not hold, one image at a
+time: a view's maps are then the same numbers whichever views were held, and the
+convolutions see one batch size (one set of cuDNN plans). What is evicted is chosen from the
+known order of the items: a view no later item uses goes at once; beyond the capacity, the
+one needed again last (Belady's rule, optimal for a known sequence).
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import torch
+
+
+class FeatureCache:
+    """Per-view feature maps for a known sequence of items.
+
+    Args:
+        extract: ``extract(images [1, 3, H, W]) -> list of [1, C_k, h_k, w_k]`` (the model's
+            ``extract_features``), called under the caller's no-grad / autocast context.
+        schedule: the view ids of each item, in the order :meth:`features` will be asked
+            for them.
+        capacity_bytes: at most this much is held between items (the maps of the item in
+            use are held whatever the size; 0 holds nothing between items).
+
+    Attributes:
+        computed, reused: views whose maps were computed / taken from the cache so far.
+    """
+
+    def __init__(self, extract: Callable[[torch.Tensor], list[torch.Tensor]], schedule: Sequence[Sequence[int]],
+                 capacity_bytes: int):
+        if capacity_bytes < 0:
+            raise ValueError(f"capacity_bytes must be >= 0, got {capacity_bytes}")
+        self._extract = extract
+        self._schedule = [list(v) for v in schedule]
+        self.capacity_bytes = int(capacity_bytes)
+        self._uses: dict[int, list[int]] = {}
+        for step, views in enumerate(self._schedule):
+            for v in views:
+                uses = self._uses.setdefault(v, [])
+                if not uses or uses[-1] != step:
+                    uses.append(step)
+        self._held: dict[int, list[torch.Tensor]] = {}
+        self._step = 0
+        self.computed = self.reused = 0
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the maps held now."""
+        return sum(_nbytes(f) for f in self._held.values())
+
+    def clear(self) -> None:
+        """Drop every held map (e.g. when the device runs short of memory)."""
+        self._held.clear()
+
+    def features(self, step: int, images: torch.Tensor) -> list[torch.Tensor]:
+        """The feature maps of item ``step``'s views, as the model's ``forward`` takes them.
+
+        Args:
+            step: the item's position in ``schedule`` (items are asked for in order; one may
+                be skipped, not revisited).
+            images: [N, 3, H, W] the item's images, on the model's device, in the order of
+                ``schedule[step]``.
+
+        Returns:
+            list of [N, C_k, h_k, w_k], the stacked maps of the N views (coarse to fine).
+        """
+        if step < self._step or step >= len(self._schedule):
+            raise ValueError(f"FeatureCache: item {step} asked for after item {self._step - 1} "
+                             f"(items are served in order, 0..{len(self._schedule) - 1})")
+        views = self._schedule[step]
+        if images.shape[0] != len(views):
+            raise ValueError(f"FeatureCache: item {step} has {len(views)} views but {images.shape[0]} images")
+        self._step = step + 1
+        maps = []
+        for i, v in enumerate(views):
+            f = self._held.get(v)
+            if f is None:
+                f = self._extract(images[i:i + 1])
+                self.computed += 1
+            else:
+                self.reused += 1
+            self._held[v] = f
+            maps.append(f)
+        out = [torch.cat([m[k] for m in maps], 0) for k in range(len(maps[0]))]
+        self._evict(step)
+        return out
+
+    def _next_use(self, v: int, step: int) -> int | None:
+        for s in self._uses.get(v, ()):
+            if s > step:
+                return s
+        return None
+
+    def _evict(self, step: int) -> None:
+        """Keep only views used after ``step``, at most ``capacity_bytes`` of them (the soonest
+        needed)."""
+        nxt = {v: self._next_use(v, step) for v in self._held}
+        for v in [v for v, s in nxt.items() if s is None]:
+            del self._held[v]
+        total = self.nbytes
+        for v in sorted(self._held, key=lambda v: nxt[v], reverse=True):
+            if total <= self.capacity_bytes:
+                break
+            total -= _nbytes(self._held.pop(v))
+
+
+def _nbytes(maps: list[torch.Tensor]) -> int:
+    return sum(t.numel() * t.element_size() for t in maps)
