@@ -158,11 +158,43 @@ def view(t: torch.Tensor | None, shape: Sequence[int] | None = None, dtype=None,
         return None
     wp = warp()
     t = t.detach()
-    if not (strided or t.is_contiguous()):
+    contiguous = t.is_contiguous()
+    if not (strided or contiguous):
         raise ValueError("internal: Warp views need contiguous tensors")
+    if dtype is None and contiguous:
+        return _contiguous_descriptor(t, tuple(t.shape) if shape is None else tuple(shape))
     if shape is not None:
         t = t.reshape(*shape)
     return wp.from_torch(t, dtype=dtype, requires_grad=False, return_ctype=True)
+
+
+def _contiguous_descriptor(t: torch.Tensor, shape: tuple):
+    """The descriptor ``wp.from_torch(t.reshape(shape), return_ctype=True)`` gives, built
+    directly (a third of its host time: the small ops' backward passes make eight a call)."""
+    numel = 1
+    for n in shape:
+        numel *= n
+    if numel != t.numel():
+        raise ValueError(f"internal: a view of {tuple(t.shape)} as {shape}")
+    strides = [t.element_size()] * len(shape)
+    for i in range(len(shape) - 2, -1, -1):
+        strides[i] = strides[i + 1] * max(shape[i + 1], 1)  # torch's contiguous strides
+    desc = _array_t()(t.data_ptr(), 0, len(shape), shape, strides)
+    desc._ref = t  # keeps the memory alive (a detached tensor: no autograd graph held)
+    return desc
+
+
+def _array_t():
+    """Warp's array descriptor type."""
+    global _ARRAY_T
+    if _ARRAY_T is None:
+        import warp._src.types as wpt
+
+        _ARRAY_T = wpt.array_t
+    return _ARRAY_T
+
+
+_ARRAY_T = None
 
 
 def stream(t: torch.Tensor):

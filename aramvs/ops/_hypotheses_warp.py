@@ -35,9 +35,13 @@ def adia_hypotheses(depth: torch.Tensor, sigma: torch.Tensor, num_planes: int, z
 
 
 def depth_regression(prob: torch.Tensor, hyp: torch.Tensor, sigma_scale: float):
-    """(depth, sigma, confidence), each [B, H, W], through the registered custom op."""
+    """(depth, sigma, confidence), each [B, H, W]: called directly where no gradient is
+    recorded, through :class:`_RegressionFunction` in eager training, and through the
+    registered custom op under torch.compile (or on tensor subclasses)."""
     if direct_call(prob, hyp):
         return _regression_forward(prob, hyp, sigma_scale, False)[:3]
+    if direct_backward(prob, hyp):
+        return _RegressionFunction.apply(prob, hyp, sigma_scale)
     return torch.ops.aramvs.depth_regression(prob, hyp, sigma_scale)[:3]
 
 
@@ -125,10 +129,11 @@ def _adia_autograd(ctx, grad):
 _adia_op.register_autograd(_adia_autograd, setup_context=_adia_setup_context)
 
 
-def _regression_forward(prob, hyp, sigma_scale, want_aux: bool = True):
+def _regression_forward(prob, hyp, sigma_scale, want_aux: bool = True, views: list | None = None):
     """(depth, sigma, conf, aux): aux [B, 2, H, W] holds the per-pixel sums the backward reads
     (var and r, see ``kernels/hypotheses.regression_fwd``); without ``want_aux`` (inference)
-    it is empty and not written."""
+    it is empty and not written. A list ``views`` receives the Warp descriptors of prob, hyp,
+    depth and aux and the two scalars, which the backward takes as they are."""
     from aramvs.kernels import _launch
     from aramvs.kernels import hypotheses as k
 
@@ -143,12 +148,16 @@ def _regression_forward(prob, hyp, sigma_scale, want_aux: bool = True):
     outs.append(_launch.view(aux, (B, 2, n)) if want_aux else _launch.view(prob.new_empty(1), (1, 1, 1)))
     _tiled(prob, n, lambda lo, hi: _launch.launch(
         k.regression_fwd, (B, hi - lo), a + [lo, int(want_aux)], like=prob, outputs=outs))
+    if views is not None:
+        views[:] = a[:2] + [outs[0], outs[3]] + a[2:]
     return depth, sigma, conf, aux
 
 
-def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_scale, want_prob, want_hyp):
+def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_scale, want_prob, want_hyp,
+                         views: list | None = None):
     """Gradients w.r.t. prob and hypotheses, by ``regression_bwd`` (a thread per pixel and
-    plane) or ``regression_bwd_pixel`` (a thread per pixel), see REGRESSION_BWD_PER_PLANE."""
+    plane) or ``regression_bwd_pixel`` (a thread per pixel), see REGRESSION_BWD_PER_PLANE.
+    ``views``: the forward's descriptors (:func:`_regression_forward`), else made here."""
     from aramvs.kernels import _launch
     from aramvs.kernels import hypotheses as k
 
@@ -156,12 +165,13 @@ def _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, sigma_sc
     n = H * W
     g_prob = torch.empty_like(prob) if want_prob else prob.new_empty(0)
     g_hyp = torch.empty_like(hyp) if want_hyp else hyp.new_empty(0)
-    a = [_launch.view(prob, (B, D, n)), _launch.view(hyp, (B, D, n)), _launch.view(depth, (B, n)),
-         _launch.view(aux, (B, 2, n)), _launch.view(grad_depth, (B, n)), _launch.view(grad_sigma, (B, n)),
-         _launch.scalar(sigma_scale, prob.dtype), _launch.scalar(_ref.VAR_FLOOR, prob.dtype)]
+    if views is None:
+        views = [_launch.view(prob, (B, D, n)), _launch.view(hyp, (B, D, n)), _launch.view(depth, (B, n)),
+                 _launch.view(aux, (B, 2, n)), _launch.scalar(sigma_scale, prob.dtype),
+                 _launch.scalar(_ref.VAR_FLOOR, prob.dtype)]
+    a = views[:4] + [_launch.view(grad_depth, (B, n)), _launch.view(grad_sigma, (B, n))] + views[4:]
     # an unwanted gradient gets a 1-element stand-in that the kernel never writes
-    stand_in = prob.new_empty(1)
-    outs = [_launch.view(g if g.numel() else stand_in, (B, D, n) if g.numel() else (1, 1, 1))
+    outs = [_launch.view(g, (B, D, n)) if g.numel() else _launch.view(prob.new_empty(1), (1, 1, 1))
             for g in (g_prob, g_hyp)]
     per_plane = REGRESSION_BWD_PER_PLANE
     if per_plane is None:
@@ -218,3 +228,32 @@ def _regression_autograd(ctx, grad_depth, grad_sigma, _grad_conf, _grad_aux):
 
 
 _regression_op.register_autograd(_regression_autograd, setup_context=_regression_setup_context)
+
+
+class _RegressionFunction(torch.autograd.Function):
+    """The regression in eager training (plain tensors, not compiling): the same forward and
+    backward functions as the custom op, with less host time around them (bench/RESULTS.md):
+    no custom-op dispatch, no zero gradients made for the outputs without one (confidence,
+    aux), and the forward's Warp descriptors reused by the backward."""
+
+    @staticmethod
+    def forward(ctx, prob, hyp, sigma_scale):
+        views: list = []
+        depth, sigma, conf, aux = _regression_forward(prob, hyp, sigma_scale, True, views)
+        ctx.save_for_backward(prob, hyp, depth, aux)
+        ctx.views, ctx.sigma_scale = views, sigma_scale
+        ctx.mark_non_differentiable(conf)
+        ctx.set_materialize_grads(False)
+        return depth, sigma, conf
+
+    @staticmethod
+    def backward(ctx, grad_depth, grad_sigma, _grad_conf):
+        prob, hyp, depth, aux = ctx.saved_tensors  # also checks nothing was changed in place
+        want_prob, want_hyp = ctx.needs_input_grad[:2]
+        if grad_depth is None and grad_sigma is None:
+            return None, None, None
+        grad_depth = torch.zeros_like(depth) if grad_depth is None else grad_depth.contiguous()
+        grad_sigma = torch.zeros_like(depth) if grad_sigma is None else grad_sigma.contiguous()
+        g_prob, g_hyp = _regression_backward(grad_depth, grad_sigma, prob, hyp, depth, aux, ctx.sigma_scale,
+                                             want_prob, want_hyp, ctx.views)
+        return g_prob if want_prob else None, g_hyp if want_hyp else None, None

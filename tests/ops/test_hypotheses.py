@@ -273,6 +273,46 @@ class TestDepthRegression:
         assert torch.autograd.gradcheck(fn, (inp["prob"], inp["hypotheses"]), eps=1e-6, atol=1e-7)
 
     @warp_cpu
+    @pytest.mark.parametrize("which", ["both", "depth", "sigma"])
+    def test_eager_function_and_custom_op_give_the_same_gradients(self, which, monkeypatch):
+        """Eager training runs the regression as an autograd.Function (less host time);
+        torch.compile runs the registered custom op. Same forward and backward functions:
+        the same numbers, whichever outputs the loss uses; gradcheck through the op too."""
+        inp = make_inputs("regression", 2, 5, 3, 4, dtype=torch.float64, seed=12, requires_grad=True,
+                          depth_range=(1.0, 3.0))
+        args = (inp["prob"], inp["hypotheses"])
+        pick = {"both": (0, 1), "depth": (0,), "sigma": (1,)}[which]
+        calls = []
+        real = _hypotheses_warp._regression_op
+
+        def run():
+            out = depth_regression(*args, sigma_scale=1.2, backend="warp")
+            return out, torch.autograd.grad(sum(out[k].sum() * (k + 1) for k in pick), args)
+
+        monkeypatch.setattr(torch.ops.aramvs, "depth_regression", lambda *a: calls.append(1) or real(*a),
+                            raising=False)
+        eager = run()
+        assert calls == []  # not through the custom op
+        monkeypatch.setattr(_hypotheses_warp, "direct_backward", lambda *t: False)
+        through_op = run()
+        assert calls == [1]
+        for a, b in zip(eager[0] + eager[1], through_op[0] + through_op[1]):
+            assert torch.equal(a, b)
+        fn = lambda p, d: depth_regression(p, d, backend="warp")[:2]  # noqa: E731
+        assert torch.autograd.gradcheck(fn, args, eps=1e-6, atol=1e-7)
+
+    @warp_cpu
+    def test_eager_function_checks_in_place_changes(self):
+        inp = make_inputs("regression", 1, 4, 2, 3, seed=13, requires_grad=True)
+        prob = inp["prob"].detach().clone().requires_grad_()
+        p = prob * 1.0
+        depth = depth_regression(p, inp["hypotheses"], backend="warp")[0]
+        with torch.no_grad():
+            p.mul_(2.0)
+        with pytest.raises(RuntimeError, match="modified by an inplace operation"):
+            depth.sum().backward()
+
+    @warp_cpu
     @pytest.mark.parametrize("backend", ["warp", "torch"])
     def test_known_answers(self, backend):
         D, scale = 6, 1.5
@@ -315,7 +355,7 @@ class TestDepthRegression:
 
         def spy(*a):
             g_prob, g_hyp = real(*a)
-            seen.append((a[-2], a[-1], g_prob.numel(), g_hyp.numel()))
+            seen.append((a[7], a[8], g_prob.numel(), g_hyp.numel()))  # want_prob, want_hyp
             return g_prob, g_hyp
 
         monkeypatch.setattr(_hypotheses_warp, "_regression_backward", spy)
