@@ -1,0 +1,125 @@
+"""Where `aramvs infer`'s one-time costs go: start-up and the first views, step by step.
+
+The whole command on dtu_scan24 pays, besides the warm views, a setup of about a second and
+a first view of one to two seconds on the GPU machines (bench/RESULTS.md). This script does
+what the command does, one step after the other in the main thread (no loading thread, so
+no step hides another), and times each: importing torch, starting the CUDA context, Warp's
+import and initialisation, importing the kernel modules (their overload declarations),
+loading each Warp module the inference uses, opening the scene, loading the bundled model
+and moving it to the device, then the first views of the scene one by one (their network
+time, synchronised) with the feature cache as `aramvs infer` uses it. With ``--profile`` the
+first view runs under cProfile and the functions taking most of its time are printed
+(torch's convolutions, Warp's module loads and texture creation show up by name).
+
+  python -m bench.startup_profile SCENE --device cuda --amp bf16 --max-size 1280 [--json F]
+"""
+from __future__ import annotations
+
+import time
+
+T0 = time.perf_counter()
+
+import argparse  # noqa: E402
+import cProfile  # noqa: E402
+import io  # noqa: E402
+import json  # noqa: E402
+import pstats  # noqa: E402
+import sys  # noqa: E402
+from contextlib import nullcontext  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scene")
+    p.add_argument("--device", default="cuda")
+    p.add_argument("--amp", choices=("off", "bf16"), default="bf16")
+    p.add_argument("--max-size", type=int, default=1280)
+    p.add_argument("--num-src", type=int, default=6)
+    p.add_argument("--planes", default="dtu_test")
+    p.add_argument("--backend", default="auto")
+    p.add_argument("--views", type=int, default=4, help="views run after the set-up (the first one timed apart)")
+    p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
+    p.add_argument("--json", default=None, help="write the rows here")
+    args = p.parse_args(argv)
+    rows: list[tuple[str, float]] = []
+    t = [time.perf_counter()]
+
+    def step(what: str) -> None:
+        now = time.perf_counter()
+        rows.append((what, now - t[0]))
+        t[0] = now
+
+    import torch
+
+    step("import torch")
+    dev = torch.device(args.device)
+    cuda = dev.type == "cuda"
+    if cuda:
+        torch.cuda.init()
+        torch.zeros(1, device=dev)
+        torch.cuda.synchronize(dev)
+        step("CUDA context (torch)")
+    from aramvs.kernels import _launch
+
+    if args.backend != "torch":
+        wp = _launch.warp()
+        step("Warp import + init")
+        from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses  # noqa: F401
+
+        kernels = [hypotheses.adia_fwd, cost_volume_planar.cost_volume_fwd_planar]
+        if cuda:
+            from aramvs.kernels import cost_volume_tex
+
+            kernels.append(cost_volume_tex.cost_volume_fwd_tex)
+        step("kernel modules imported (overloads declared)")
+        name = _launch.wp_device_name(dev)
+        for k in kernels:
+            _launch.preload(k, name)
+            step(f"Warp module {k.module.name} loaded")
+        del wp
+    from aramvs.cli.infer import load_model
+    from aramvs.pipeline.infer import InferConfig, _feature_cache, _load_item, _open_scene, _run_network
+    from pathlib import Path
+
+    step("aramvs imports")
+    cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, amp=args.amp)
+    ds = _open_scene(Path(args.scene), Path("/nonexistent-out"), cfg)
+    step("scene opened")
+    model, _ = load_model("bundled", args.backend, args.planes)
+    step("bundled model loaded")
+    model = model.to(dev).eval()
+    if cuda:
+        torch.cuda.synchronize(dev)
+    step("model to the device")
+    todo = list(range(min(args.views, len(ds))))
+    features = _feature_cache(model, ds, todo, cfg)
+    prof_text = None
+    for step_i, i in enumerate(todo):
+        item = _load_item(ds, i, pin=cuda)
+        step(f"view {ds.items[i][1]}: read")
+        prof = cProfile.Profile() if (args.profile and step_i == 0) else None
+        with (prof if prof is not None else nullcontext()):
+            _, secs, _ = _run_network(model, item, dev, args.amp, ds.items[i][1], features, step_i)
+        if prof is not None:
+            s = io.StringIO()
+            pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(25)
+            prof_text = s.getvalue()
+        step(f"view {ds.items[i][1]}: network ({features.computed if features else '-'} features so far)")
+    total = time.perf_counter() - T0
+    from aramvs.bench.harness import device_name
+
+    print(f"device: {device_name(dev)}; backend {args.backend}, amp {args.amp}, {args.max_size}, 1 + {args.num_src}")
+    print("| step | s |\n|---|---|")
+    for what, s in rows:
+        print(f"| {what} | {s:.3f} |")
+    print(f"| total since the script started | {total:.3f} |")
+    if prof_text:
+        print("\ncProfile of the first view (tottime):\n" + prof_text)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"device": device_name(dev), "rows": [
+            {"what": w, "s": round(s, 4)} for w, s in rows]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
