@@ -18,9 +18,15 @@
 # the session also ran each with a warm-up pass that was then not kept, bench/RESULTS.md);
 # with REF=1 (the default) torch bf16 beside it and
 # both float32 paths with TF32 off and their agreement (bench/gpu_e2e_retime.sh's pairs).
+# PART=3 [OLD=runs/old_tree.tgz] bash bench/gpu_round.sh SCENE   (twenty-eighth session, one call):
+# CUDA parity; ADIA and depth regression, both backends, with the regression's eager
+# autograd.Function, against the code in OLD (`git archive` of the commit before it) and again;
+# the stage-2 cost volume bf16 channels-last; bench/startup_profile.py on SCENE; `aramvs infer`
+# Warp bf16 1280 with the feature cache, without it, and with it again, and the agreement of
+# the cached run with the uncached one.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 or PART=2}
+NAME=round${PART:?PART=1, 2 or 3}
 source bench/gpu_common.sh
 if [ "$PART" = 1 ]; then
   step 120 "cuda parity" python3 bench/check_cuda.py --cases 2
@@ -57,6 +63,40 @@ if [ "$PART" = 1 ]; then
       sed -n "/^=== ncu $k/,\$p" "$log" | grep -vE '^\s*$' | tail -110 > "$out/ncu_$k.txt"
     done
   fi
+elif [ "$PART" = 3 ]; then
+  scene=${1:?PART=3 needs the scene}
+  step 150 "cuda parity" python3 bench/check_cuda.py --cases 2
+  grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
+  small() {  # small TAG PYTHONPATH
+    PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
+      --ops adia_hypotheses,depth_regression --cases dtu,train --reps 50 --json "$out/small_ops_$1.json"
+    echo "small ops $1:" >> "$sum"
+    sed -n "/^=== small ops $1/,\$p" "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
+  }
+  old=${OLD:-runs/old_tree.tgz}
+  small new "$PYTHONPATH"
+  if [ -s "$old" ]; then
+    rm -rf /tmp/old && mkdir -p /tmp/old && tar -xzf "$old" -C /tmp/old
+    small old /tmp/site:/tmp/old
+    small new2 "$PYTHONPATH"
+  fi
+  step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
+    --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
+  sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
+  step 90 "startup profile" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+    --views 5 --profile --json "$out/startup.json"
+  sed -n '/^=== startup profile/,$p' "$log" | grep -E '^(device|\|)' >> "$sum"
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  for run in cache1 nocache cache2; do
+    fc=1024; [ "$run" = nocache ] && fc=0
+    step 90 "e2e $run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" --backend warp --amp bf16 \
+      --num-src 6 --planes dtu_test --max-size 1280 --no-progress --io-threads 8 --feature-cache-mib $fc
+    echo "e2e $run:" >> "$sum"
+    sed -n "/^=== e2e $run/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+    python3 -m bench.infer_log_summary "$root/$run/infer_log.jsonl" "warp bf16 1280 $run" >> "$sum"
+  done
+  python3 -m bench.compare_depths "$root/nocache" "$root/cache1" > "$out/compare_cache.txt" 2>&1
+  echo "cache1 vs nocache: $(grep -E 'within 1 interval' "$out/compare_cache.txt" | tail -1)" >> "$sum"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
