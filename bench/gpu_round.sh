@@ -24,9 +24,15 @@
 # the stage-2 cost volume bf16 channels-last; bench/startup_profile.py on SCENE; `aramvs infer`
 # Warp bf16 1280 with the feature cache, without it, and with it again, and the agreement of
 # the cached run with the uncached one.
+# PART=4 [OVERLAY=runs/old_overlay] bash bench/gpu_round.sh SCENE   (the same session, a second call):
+# the small ops against the code before the regression's autograd.Function (OVERLAY: the old
+# files laid over a copy of this tree), alternating; bench/startup_profile.py with and
+# without the feature cache; `aramvs infer` Warp bf16 1280 end to end with Python's thread
+# switch interval at its default (5 ms) and at 0.2 ms, with and without the feature cache,
+# and with the default I/O threads (4 on 16 cores) beside --io-threads 8.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1, 2 or 3}
+NAME=round${PART:?PART=1, 2, 3 or 4}
 source bench/gpu_common.sh
 if [ "$PART" = 1 ]; then
   step 120 "cuda parity" python3 bench/check_cuda.py --cases 2
@@ -97,6 +103,44 @@ elif [ "$PART" = 3 ]; then
   done
   python3 -m bench.compare_depths "$root/nocache" "$root/cache1" > "$out/compare_cache.txt" 2>&1
   echo "cache1 vs nocache: $(grep -E 'within 1 interval' "$out/compare_cache.txt" | tail -1)" >> "$sum"
+elif [ "$PART" = 4 ]; then
+  scene=${1:?PART=4 needs the scene}
+  small() {  # small TAG PYTHONPATH
+    PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
+      --ops adia_hypotheses,depth_regression --cases dtu,train --reps 50 --json "$out/small_ops_$1.json"
+    echo "small ops $1:" >> "$sum"
+    sed -n "/^=== small ops $1/,\$p" "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
+  }
+  ov=${OVERLAY:-runs/old_overlay}
+  rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
+  small new1 "$PYTHONPATH"
+  small old1 /tmp/site:/tmp/old
+  small new2 "$PYTHONPATH"
+  small old2 /tmp/site:/tmp/old
+  for fc in 0 1024; do
+    step 90 "startup profile fc$fc" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 \
+      --max-size 1280 --views 8 --feature-cache-mib $fc --json "$out/startup_fc$fc.json"
+    echo "startup profile, feature cache $fc:" >> "$sum"
+    sed -n "/^=== startup profile fc$fc/,\$p" "$log" | grep -E '^\| (view|total|scene|Warp import)' >> "$sum"
+  done
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  # RUN: name, switch interval (s, "-" = Python's default), feature cache MiB, I/O threads ("-" = default)
+  for run in "a - 0 8" "b 0.0002 0 8" "c 0.0002 1024 8" "d - 1024 8" "e - 0 -" "f 0.0002 0 -" "g - 0 8" \
+             "h 0.0002 0 8"; do
+    set -- $run
+    thr=""; [ "$4" != - ] && thr="--io-threads $4"
+    step 90 "e2e $1" python3 -c "import runpy, sys
+if sys.argv[1] != '-': sys.setswitchinterval(float(sys.argv[1]))
+sys.argv = sys.argv[1:]; sys.argv[0] = 'aramvs'
+runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)" "$2" infer "$scene" --out "$root/$1" \
+      --backend warp --amp bf16 --num-src 6 --planes dtu_test --max-size 1280 --no-progress \
+      --feature-cache-mib "$3" $thr
+    echo "e2e $1 (switch interval $2, feature cache $3, io threads $4):" >> "$sum"
+    sed -n "/^=== e2e $1:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+    python3 -m bench.infer_log_summary "$root/$1/infer_log.jsonl" "e2e $1" >> "$sum"
+  done
+  python3 -m bench.compare_depths "$root/a" "$root/b" > "$out/compare_ab.txt" 2>&1
+  echo "b vs a: $(grep -E 'within 1 interval' "$out/compare_ab.txt" | tail -1)" >> "$sum"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

@@ -38,9 +38,14 @@ def main(argv=None) -> int:
     p.add_argument("--planes", default="dtu_test")
     p.add_argument("--backend", default="auto")
     p.add_argument("--views", type=int, default=4, help="views run after the set-up (the first one timed apart)")
+    p.add_argument("--switch-interval", type=float, default=None,
+                   help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
+    p.add_argument("--feature-cache-mib", type=int, default=1024, help="as `aramvs infer --feature-cache-mib` (0: off)")
     p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
     p.add_argument("--json", default=None, help="write the rows here")
     args = p.parse_args(argv)
+    if args.switch_interval is not None:
+        sys.setswitchinterval(args.switch_interval)
     rows: list[tuple[str, float]] = []
     t = [time.perf_counter()]
 
@@ -82,7 +87,8 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     step("aramvs imports")
-    cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, amp=args.amp)
+    cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, amp=args.amp,
+                      feature_cache_mib=args.feature_cache_mib)
     ds = _open_scene(Path(args.scene), Path("/nonexistent-out"), cfg)
     step("scene opened")
     model, _ = load_model("bundled", args.backend, args.planes)
@@ -108,7 +114,8 @@ def main(argv=None) -> int:
     total = time.perf_counter() - T0
     from aramvs.bench.harness import device_name
 
-    print(f"device: {device_name(dev)}; backend {args.backend}, amp {args.amp}, {args.max_size}, 1 + {args.num_src}")
+    print(f"device: {device_name(dev)}; backend {args.backend}, amp {args.amp}, {args.max_size}, 1 + {args.num_src}, "
+          f"feature cache {args.feature_cache_mib} MiB")
     print("| step | s |\n|---|---|")
     for what, s in rows:
         print(f"| {what} | {s:.3f} |")
