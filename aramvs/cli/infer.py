@@ -39,12 +39,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
     p.add_argument("--io-threads", type=int, default=None,
                    help="threads writing finished views while the next runs, and as many reading ahead; "
-                        "0: read, compute and write one after the other (default: a quarter of the cores, 2 to 4, "
+                        "0: read, compute and write one after the other (default: half the cores, 2 to 8, "
                         "on CUDA; 0 on the CPU)")
-    p.add_argument("--feature-cache-mib", type=int, default=1024,
+    p.add_argument("--feature-cache-mib", type=int, default=None,
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
-                        "device, so each image's features are computed about once (default 1024; 0: every reference "
-                        "computes its views' features itself)")
+                        "device, so each image's features are computed about once; 0: every reference computes its "
+                        "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 

@@ -54,7 +54,7 @@ class InferConfig:
         io_threads: threads that write finished views in the background, and as many that
             read the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
             writes in the calling thread, one view after the other. None (default):
-            :func:`default_io_threads` (on CUDA a quarter of the cores, 2 to 4; 0 on the
+            :func:`default_io_threads` (on CUDA half the cores, 2 to 8; 0 on the
             CPU, where the network already keeps every core busy and the threads slowed it,
             bench/RESULTS.md). The files are the same either way.
         image_cache_mib: decoded images kept for the next references (each image of a
@@ -65,7 +65,8 @@ class InferConfig:
             each image's features are then computed about once per scene instead of once
             per reference using it, one image at a time. 0: every reference runs the whole
             network on its views (one batch), nothing reused across references. Dropped
-            when the device runs short of memory for a view.
+            when the device runs short of memory for a view. None (default):
+            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA).
     """
 
     num_src: int = 4
@@ -77,7 +78,7 @@ class InferConfig:
     views: tuple[int, ...] | None = None
     io_threads: int | None = None
     image_cache_mib: int = 1024
-    feature_cache_mib: int = 1024
+    feature_cache_mib: int | None = None
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -92,8 +93,9 @@ class InferConfig:
         if isinstance(self.image_cache_mib, bool) or not isinstance(self.image_cache_mib, int) \
                 or self.image_cache_mib < 0:
             raise ConfigError(f"infer: image_cache_mib must be an integer >= 0, got {self.image_cache_mib!r}")
-        if isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int) \
-                or self.feature_cache_mib < 0:
+        if self.feature_cache_mib is not None and (
+                isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int)
+                or self.feature_cache_mib < 0):
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
@@ -229,7 +231,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     ds.image_reader.start_decoders(threads)
     reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
-    features = _feature_cache(model, ds, todo, config)
+    features = _feature_cache(model, ds, todo, config, device)
     clock["setup"] = time.perf_counter() - t_start
     try:
         t_wait = time.perf_counter()
@@ -283,11 +285,26 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     return [records[i] for i in indices]
 
 
-def _feature_cache(model, ds, todo: list[int], config: InferConfig) -> FeatureCache | None:
+def _feature_cache(model, ds, todo: list[int], config: InferConfig, device: torch.device) -> FeatureCache | None:
     """The feature cache of this run's items (None: off, or a method without features)."""
-    if not config.feature_cache_mib or not hasattr(model, "extract_features"):
+    mib = config.feature_cache_mib if config.feature_cache_mib is not None else default_feature_cache_mib(device)
+    if not mib or not hasattr(model, "extract_features"):
         return None
-    return FeatureCache(model.extract_features, [ds.view_ids(i) for i in todo], config.feature_cache_mib << 20)
+    return FeatureCache(model.extract_features, [ds.view_ids(i) for i in todo], mib << 20)
+
+
+def default_feature_cache_mib(device: torch.device) -> int:
+    """The feature cache of :func:`infer_scene` when ``InferConfig.feature_cache_mib`` is None.
+
+    CPU: 1024 MiB. There the feature network is a real share of a view (14 %) and the
+    maps come out the same numbers either way; 1 + 2 views at 640x512 ran 5 % faster a view,
+    1 + 4 13 % (bench/RESULTS.md). CUDA: 0. On an H200 at the DTU setting a warm view took
+    the same time with and without it (37-50 against 42-44 ms; the feature network is a few
+    milliseconds there), the peak grew from 1446 to 2330 MiB, and the 16-bit convolutions of
+    one image against seven round differently, which moved a tenth of the pixels by more
+    than one depth interval (the network's sensitivity, as TF32 against float32 does).
+    """
+    return 1024 if device.type == "cpu" else 0
 
 
 def _reader(ds, indices, pin: bool, threads: int) -> Prefetcher:
@@ -440,15 +457,16 @@ def _view_arrays(item: dict, plan, res: dict, config: InferConfig) -> dict:
 def default_io_threads(device: torch.device, cpu_count: int | None = None) -> int:
     """Writer threads of :func:`infer_scene` when ``InferConfig.io_threads`` is None.
 
-    CUDA: a quarter of the machine's cores, at least 2 and at most 4. Writing a 1280x960
-    view (two PFMs, three PNGs, the camera) takes ~300 ms of one core (bench/RESULTS.md),
-    while the Warp network needs ~65 ms on an H100: two writers held the end-to-end time
-    at ~146 ms a view there, four keep up with ~75 ms. CPU: 0 (the network uses every core).
+    CUDA: half the machine's cores, at least 2 and at most 8. Writing a 1280x960 view (two
+    PFMs, three PNGs, the camera) takes ~300 ms of one core (bench/RESULTS.md): two writers
+    held the end-to-end time at ~146 ms a view on an H100, and on a 16-core H200 machine four
+    left the loop waiting 1.9-2.1 s for writes over dtu_scan24's 49 views (207-212 ms a view)
+    where eight waited 0.01-0.02 s (155-182 ms). CPU: 0 (the network uses every core).
     """
     if device.type != "cuda":
         return 0
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
-    return max(2, min(4, n // 4))
+    return max(2, min(8, n // 2))
 
 
 def _write_view(out: Path, vid: int, arrays: dict, cam, config: InferConfig) -> None:

@@ -170,6 +170,12 @@ class TestInferFeatureCache:
         assert all(r["status"] == "done" for r in recs) and len(calls) == 7
         assert t["features_computed"] > 6  # held maps were dropped, and nothing held after
 
+    def test_default_capacity(self):
+        from aramvs.pipeline.infer import default_feature_cache_mib
+
+        assert default_feature_cache_mib(torch.device("cpu")) == 1024
+        assert default_feature_cache_mib(torch.device("cuda")) == 0
+
     def test_bad_capacity(self):
         from aramvs.pipeline.infer import InferConfig
 
