@@ -30,9 +30,12 @@
 # without the feature cache; `aramvs infer` Warp bf16 1280 end to end with Python's thread
 # switch interval at its default (5 ms) and at 0.2 ms, with and without the feature cache,
 # and with the default I/O threads (4 on 16 cores) beside --io-threads 8.
+# PART=5 bash bench/gpu_round.sh SCENE   (a third call): `aramvs infer` Warp bf16 1280 end to end
+# with the warm-up thread on and off, alternating, three pairs (default I/O threads); then the
+# small ops (ADIA, depth regression, both backends) and the stage-2 cost volume bf16 channels-last.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1, 2, 3 or 4}
+NAME=round${PART:?PART=1 to 5}
 source bench/gpu_common.sh
 if [ "$PART" = 1 ]; then
   step 120 "cuda parity" python3 bench/check_cuda.py --cases 2
@@ -141,6 +144,24 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)" "$2" i
   done
   python3 -m bench.compare_depths "$root/a" "$root/b" > "$out/compare_ab.txt" 2>&1
   echo "b vs a: $(grep -E 'within 1 interval' "$out/compare_ab.txt" | tail -1)" >> "$sum"
+elif [ "$PART" = 5 ]; then
+  scene=${1:?PART=5 needs the scene}
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  for run in on1 off1 on2 off2 on3 off3; do
+    step 90 "e2e $run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" --backend warp --amp bf16 \
+      --num-src 6 --planes dtu_test --max-size 1280 --no-progress --warmup "${run%?}"
+    echo "e2e warm-up $run:" >> "$sum"
+    sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+    python3 -m bench.infer_log_summary "$root/$run/infer_log.jsonl" "e2e $run" >> "$sum"
+  done
+  python3 -m bench.compare_depths "$root/off1" "$root/on1" > "$out/compare_warmup.txt" 2>&1
+  echo "on1 vs off1: $(grep -E 'within 1 interval' "$out/compare_warmup.txt" | tail -1)" >> "$sum"
+  step 90 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \
+    --cases dtu,train --reps 50 --json "$out/small_ops.json"
+  sed -n '/^=== small ops/,$p' "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
+  step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
+    --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
+  sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
