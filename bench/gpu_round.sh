@@ -37,6 +37,20 @@
 set -uo pipefail
 NAME=round${PART:?PART=1 to 5}
 source bench/gpu_common.sh
+small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
+  PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
+    --ops adia_hypotheses,depth_regression --cases dtu,train --reps 50 --json "$out/small_ops_$1.json"
+  echo "small ops $1:" >> "$sum"
+  sed -n "/^=== small ops $1/,\$p" "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
+}
+e2e() {  # e2e NAME LABEL OUTDIR CMD...: one `aramvs infer` run, its time lines and log summary to the summary
+  local name=$1 label=$2 dir=$3; shift 3
+  step 90 "e2e $name" "$@"
+  echo "e2e $label:" >> "$sum"
+  sed -n "/^=== e2e $name:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+  python3 -m bench.infer_log_summary "$dir/infer_log.jsonl" "e2e $name" >> "$sum"
+}
+INFER=(--backend warp --amp bf16 --num-src 6 --planes dtu_test --max-size 1280 --no-progress)
 if [ "$PART" = 1 ]; then
   step 120 "cuda parity" python3 bench/check_cuda.py --cases 2
   grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
@@ -76,12 +90,6 @@ elif [ "$PART" = 3 ]; then
   scene=${1:?PART=3 needs the scene}
   step 150 "cuda parity" python3 bench/check_cuda.py --cases 2
   grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
-  small() {  # small TAG PYTHONPATH
-    PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
-      --ops adia_hypotheses,depth_regression --cases dtu,train --reps 50 --json "$out/small_ops_$1.json"
-    echo "small ops $1:" >> "$sum"
-    sed -n "/^=== small ops $1/,\$p" "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
-  }
   old=${OLD:-runs/old_tree.tgz}
   small new "$PYTHONPATH"
   if [ -s "$old" ]; then
@@ -98,22 +106,13 @@ elif [ "$PART" = 3 ]; then
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   for run in cache1 nocache cache2; do
     fc=1024; [ "$run" = nocache ] && fc=0
-    step 90 "e2e $run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" --backend warp --amp bf16 \
-      --num-src 6 --planes dtu_test --max-size 1280 --no-progress --io-threads 8 --feature-cache-mib $fc
-    echo "e2e $run:" >> "$sum"
-    sed -n "/^=== e2e $run/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
-    python3 -m bench.infer_log_summary "$root/$run/infer_log.jsonl" "warp bf16 1280 $run" >> "$sum"
+    e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}" \
+      --io-threads 8 --feature-cache-mib $fc
   done
   python3 -m bench.compare_depths "$root/nocache" "$root/cache1" > "$out/compare_cache.txt" 2>&1
   echo "cache1 vs nocache: $(grep -E 'within 1 interval' "$out/compare_cache.txt" | tail -1)" >> "$sum"
 elif [ "$PART" = 4 ]; then
   scene=${1:?PART=4 needs the scene}
-  small() {  # small TAG PYTHONPATH
-    PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
-      --ops adia_hypotheses,depth_regression --cases dtu,train --reps 50 --json "$out/small_ops_$1.json"
-    echo "small ops $1:" >> "$sum"
-    sed -n "/^=== small ops $1/,\$p" "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
-  }
   ov=${OVERLAY:-runs/old_overlay}
   rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
   small new1 "$PYTHONPATH"
@@ -132,15 +131,11 @@ elif [ "$PART" = 4 ]; then
              "h 0.0002 0 8"; do
     set -- $run
     thr=""; [ "$4" != - ] && thr="--io-threads $4"
-    step 90 "e2e $1" python3 -c "import runpy, sys
+    e2e "$1" "$1 (switch interval $2, feature cache $3, io threads $4)" "$root/$1" python3 -c "import runpy, sys
 if sys.argv[1] != '-': sys.setswitchinterval(float(sys.argv[1]))
 sys.argv = sys.argv[1:]; sys.argv[0] = 'aramvs'
 runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)" "$2" infer "$scene" --out "$root/$1" \
-      --backend warp --amp bf16 --num-src 6 --planes dtu_test --max-size 1280 --no-progress \
-      --feature-cache-mib "$3" $thr
-    echo "e2e $1 (switch interval $2, feature cache $3, io threads $4):" >> "$sum"
-    sed -n "/^=== e2e $1:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
-    python3 -m bench.infer_log_summary "$root/$1/infer_log.jsonl" "e2e $1" >> "$sum"
+      "${INFER[@]}" --feature-cache-mib "$3" $thr
   done
   python3 -m bench.compare_depths "$root/a" "$root/b" > "$out/compare_ab.txt" 2>&1
   echo "b vs a: $(grep -E 'within 1 interval' "$out/compare_ab.txt" | tail -1)" >> "$sum"
@@ -148,11 +143,8 @@ elif [ "$PART" = 5 ]; then
   scene=${1:?PART=5 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   for run in on1 off1 on2 off2 on3 off3; do
-    step 90 "e2e $run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" --backend warp --amp bf16 \
-      --num-src 6 --planes dtu_test --max-size 1280 --no-progress --warmup "${run%?}"
-    echo "e2e warm-up $run:" >> "$sum"
-    sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
-    python3 -m bench.infer_log_summary "$root/$run/infer_log.jsonl" "e2e $run" >> "$sum"
+    e2e "$run" "warm-up $run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
+      "${INFER[@]}" --warmup "${run%?}"
   done
   python3 -m bench.compare_depths "$root/off1" "$root/on1" > "$out/compare_warmup.txt" 2>&1
   echo "on1 vs off1: $(grep -E 'within 1 interval' "$out/compare_warmup.txt" | tail -1)" >> "$sum"
