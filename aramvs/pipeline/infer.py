@@ -13,8 +13,10 @@ Output folder (a scene layout of its own, so fusion needs nothing else):
 Every file is written atomically; a view whose depth and confidence maps exist is skipped,
 so an interrupted run resumed with the same command finishes the job and gives the same
 files as an uninterrupted one. Under torchrun the views are sharded across ranks. Reading
-and writing overlap the network (``InferConfig.io_threads``), and each image's feature maps
-are computed once for all the references that use it (``InferConfig.feature_cache_mib``).
+and writing overlap the network (``InferConfig.io_threads``); on CUDA the network's first
+pass runs on stand-in inputs beside the set-up (``InferConfig.warmup``), and on the CPU each
+image's feature maps are computed once for all the references that use it
+(``InferConfig.feature_cache_mib``).
 """
 from __future__ import annotations
 
@@ -67,7 +69,9 @@ class InferConfig:
             per reference using it, one image at a time. 0: every reference runs the whole
             network on its views (one batch), nothing reused across references. Dropped
             when the device runs short of memory for a view. None (default):
-            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA).
+            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). Not part of
+            the output folder's fingerprint: the maps are the same on the CPU; on CUDA
+            16-bit convolutions of one image and of seven round differently.
         warmup: run the network once on stand-in inputs (zero images, the first view's
             cameras and size) on a background thread while the set-up and the first reads
             go on, so that the first use's one-time costs overlap them
