@@ -30,9 +30,10 @@
 # without the feature cache; `aramvs infer` Warp bf16 1280 end to end with Python's thread
 # switch interval at its default (5 ms) and at 0.2 ms, with and without the feature cache,
 # and with the default I/O threads (4 on 16 cores) beside --io-threads 8.
-# PART=5 bash bench/gpu_round.sh SCENE   (a third call): `aramvs infer` Warp bf16 1280 end to end
-# with the warm-up thread on and off, alternating, three pairs (default I/O threads); then the
-# small ops (ADIA, depth regression, both backends) and the stage-2 cost volume bf16 channels-last.
+# PART=5 [SMALL=1] bash bench/gpu_round.sh SCENE   (a third call): `aramvs infer` Warp bf16 1280
+# end to end with the warm-up thread on and off, alternating, three pairs (default I/O threads),
+# after one untimed run that compiles the kernels; then, with SMALL=1, the small ops (ADIA, depth
+# regression, both backends) and the stage-2 cost volume bf16 channels-last.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 5}
@@ -142,12 +143,15 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)" "$2" i
 elif [ "$PART" = 5 ]; then
   scene=${1:?PART=5 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
+  # a fresh machine compiles the Warp kernels on first use: once here, before the timed runs
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
   for run in on1 off1 on2 off2 on3 off3; do
     e2e "$run" "warm-up $run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
       "${INFER[@]}" --warmup "${run%?}"
   done
   python3 -m bench.compare_depths "$root/off1" "$root/on1" > "$out/compare_warmup.txt" 2>&1
   echo "on1 vs off1: $(grep -E 'within 1 interval' "$out/compare_warmup.txt" | tail -1)" >> "$sum"
+  [ "${SMALL:-1}" = 1 ] || { cat "$sum"; exit 0; }
   step 90 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \
     --cases dtu,train --reps 50 --json "$out/small_ops.json"
   sed -n '/^=== small ops/,$p' "$log" | grep -E '^\| (adia|depth).* bwd ' >> "$sum"
