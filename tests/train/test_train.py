@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -74,17 +75,22 @@ class TestTrainLoop:
     def test_backend_flag_same_loop(self, scene, tmp_path):
         """The same run with --backend warp and --backend torch.
 
-        Step 1 (same weights) must give the same loss to float tolerance; later steps only
-        approximately: RMSprop's first updates are ~lr * sign(g), so float-level differences
-        in tiny gradient components move the weights apart a little.
+        Step 1 (same weights) must give the same loss to float tolerance, step 2 (one update
+        later) within 5 %. Later steps are not compared: RMSprop's first updates are
+        ~lr * sign(g), so float-level differences in tiny gradient components move the
+        weights apart, more with every step (step 3 differed by 8 % on this CPU, 2026-12-24,
+        with the code of the previous CI run too). That the two backends' gradients are the
+        same is tested in float64 at the model (test_warp_and_torch_backends_agree).
         """
         out = {}
         for b in ("warp", "torch"):
             run = tmp_path / b
             assert cli(["train", "--data", str(scene), "--out", str(run), "--max-steps", "3", "--backend", b, *TINY]) == 0
             out[b] = _losses(run)
+        assert len(out["warp"]) == len(out["torch"]) == 3
+        assert all(math.isfinite(v) for v in out["warp"] + out["torch"])
         assert out["warp"][0] == pytest.approx(out["torch"][0], rel=1e-4)
-        assert out["warp"] == pytest.approx(out["torch"], rel=0.05)
+        assert out["warp"][1] == pytest.approx(out["torch"][1], rel=0.05)
 
     def test_crash_then_resume_is_exact(self, scene, tmp_path):
         from aramvs.model import ModelConfig
