@@ -45,9 +45,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "
                         "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
-    p.add_argument("--warmup", choices=("auto", "on", "off"), default="auto",
-                   help="network: run it once on stand-in inputs while the set-up and the first reads go on, so "
-                        "the first use's one-time costs overlap them (auto: on for CUDA, off on the CPU)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -114,8 +111,7 @@ def resolve_device(name: str):
 
 def timing_line(t: dict) -> str:
     """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings)."""
-    warm = t.get("warmup_wait")
-    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"] - (warm or 0.0)
+    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
         split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
@@ -123,8 +119,7 @@ def timing_line(t: dict) -> str:
     if "features_computed" in t:
         n = t["features_computed"] + t["features_reused"]
         feats = f"; features computed for {t['features_computed']} of {n} views used"
-    waited = f", waiting for the warm-up {warm:.2f} s" if warm is not None else ""
-    return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s{waited}, network "
+    return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
             f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
             f"copies and checks {max(other, 0.0):.2f} s{feats}")
 
@@ -141,8 +136,7 @@ def run(args) -> int:
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
-                      io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib,
-                      warmup={"auto": None, "on": True, "off": False}[args.warmup])
+                      io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-import torch
 from torch.utils.data import Dataset
 
 from aramvs.data._items import SourceSampling, build_item
@@ -140,21 +139,6 @@ class SceneDataset(Dataset):
         if self.num_src is not None:
             srcs = self.sampling.pick(srcs, self.num_src, index, self.epoch)
         return [ref] + list(srcs)
-
-    def stand_in(self, index: int) -> dict:
-        """The network inputs of item ``index`` with zero images, read from no image file:
-        ``images`` [V, 3, H, W] zeros and the item's own ``intrinsics``, ``extrinsics`` and
-        ``depth_range``: the shapes and geometry of ``self[index]`` (to warm a network up
-        while the real images are read)."""
-        k, _, _, views = self._views(index)
-        plan = self.plans[k]
-        cam = views[0].camera
-        return {
-            "images": torch.zeros(len(views), 3, *plan.out_hw),
-            "intrinsics": torch.from_numpy(np.stack([plan.intrinsics(v.camera.K) for v in views]).astype(np.float32)),
-            "extrinsics": torch.from_numpy(np.stack([v.camera.E for v in views]).astype(np.float32)),
-            "depth_range": torch.tensor((cam.depth_min, cam.depth_max), dtype=torch.float32),
-        }
 
     def image_paths(self, index: int) -> list[Path]:
         """The image files item ``index`` reads, reference first (e.g. to start decoding

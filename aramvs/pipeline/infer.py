@@ -13,9 +13,8 @@ Output folder (a scene layout of its own, so fusion needs nothing else):
 Every file is written atomically; a view whose depth and confidence maps exist is skipped,
 so an interrupted run resumed with the same command finishes the job and gives the same
 files as an uninterrupted one. Under torchrun the views are sharded across ranks. Reading
-and writing overlap the network (``InferConfig.io_threads``); on CUDA the network's first
-pass runs on stand-in inputs beside the set-up (``InferConfig.warmup``), and on the CPU each
-image's feature maps are computed once for all the references that use it
+and writing overlap the network (``InferConfig.io_threads``), and on the CPU each image's
+feature maps are computed once for all the references that use it
 (``InferConfig.feature_cache_mib``).
 """
 from __future__ import annotations
@@ -36,7 +35,6 @@ from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
-from aramvs.pipeline._infer_warmup import WarmUp
 
 
 @dataclass(frozen=True)
@@ -72,12 +70,6 @@ class InferConfig:
             :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). Not part of
             the output folder's fingerprint: the maps are the same on the CPU; on CUDA
             16-bit convolutions of one image and of seven round differently.
-        warmup: run the network once on stand-in inputs (zero images, the first view's
-            cameras and size) on a background thread while the set-up and the first reads
-            go on, so that the first use's one-time costs overlap them
-            (:mod:`aramvs.pipeline._infer_warmup`); its outputs are dropped. None
-            (default): on for CUDA, off on the CPU (where a pass costs seconds of the
-            cores the reads need, and there is no such start-up to hide).
     """
 
     num_src: int = 4
@@ -90,7 +82,6 @@ class InferConfig:
     io_threads: int | None = None
     image_cache_mib: int = 1024
     feature_cache_mib: int | None = None
-    warmup: bool | None = None
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -109,8 +100,6 @@ class InferConfig:
                 isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int)
                 or self.feature_cache_mib < 0):
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
-        if self.warmup is not None and not isinstance(self.warmup, bool):
-            raise ConfigError(f"infer: warmup must be True, False or None, got {self.warmup!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -202,9 +191,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the copies to the
             host and the checks between. With the feature cache also the counts
-            ``features_computed`` and ``features_reused`` (views); with the warm-up
-            ``warmup_wait``, the first view's wait for it (part of ``read_wait``'s stretch
-            of the loop, counted apart from it).
+            ``features_computed`` and ``features_reused`` (views).
         on_view: if given, called as ``on_view(view, outputs, window)`` for every view
             inferred now (not those skipped as done), with the network's output dict (batch
             size 1, on the device) and the (rows, columns) slices of the image inside the
@@ -238,7 +225,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             records[i] = {"view": vid, "status": "skipped"}
         else:
             todo.append(i)
-    warm = _start_warmup(model, ds, todo, device, config)
     bar = _progress_bar(progress and rank == 0, len(indices), scene.name)
     if bar is not None and len(todo) < len(indices):
         bar.update(len(indices) - len(todo))
@@ -249,14 +235,11 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     reader = _reader(ds, todo, pin, threads)
     writer = Writer(threads, depth=2 * threads)
     features = _feature_cache(model, ds, todo, config, device)
-    reader.start()  # the first reads run beside the warm-up
     clock["setup"] = time.perf_counter() - t_start
     try:
         t_wait = time.perf_counter()
         for step, (i, item) in enumerate(reader):
             clock["read_wait"] += time.perf_counter() - t_wait
-            if warm is not None:
-                clock["warmup_wait"] = clock.get("warmup_wait", 0.0) + warm.wait()  # once: 0 after
             _, vid, srcs = ds.items[i]
             n, _, H, W = item["images"].shape
             try:
@@ -296,8 +279,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         if timings is not None:
             timings.update(clock)
     finally:
-        if warm is not None:
-            warm.wait()
         reader.close()
         ds.image_reader.close()
         writer.close()
@@ -305,28 +286,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         if bar is not None:
             bar.close()
     return [records[i] for i in indices]
-
-
-def _start_warmup(model, ds, todo: list[int], device: torch.device, config: InferConfig) -> WarmUp | None:
-    """The started warm-up of the first item to infer (None: off, or nothing to do)."""
-    on = config.warmup if config.warmup is not None else device.type == "cuda"
-    if not on or not todo:
-        return None
-    index = todo[0]
-    vid = ds.items[index][1]
-
-    def run():
-        if device.type == "cuda":
-            torch.cuda.set_device(device)  # the thread's own current device
-        inputs = ds.stand_in(index)
-        n, _, H, W = inputs["images"].shape
-        _check_memory(vid, H, W, n, model, device, config.memory_fraction)
-        res, _, _ = _run_network(model, inputs, device, config.amp, vid)
-        del res
-
-    warm = WarmUp(run)
-    warm.start()
-    return warm
 
 
 def _feature_cache(model, ds, todo: list[int], config: InferConfig, device: torch.device) -> FeatureCache | None:
