@@ -34,7 +34,7 @@
 # end to end with the warm-up thread on and off, alternating, three pairs (default I/O threads),
 # after one untimed run that compiles the kernels; then, with SMALL=1, the small ops (ADIA, depth
 # regression, both backends) and the stage-2 cost volume bf16 channels-last. The warm-up measured
-# no gain and was removed after this call: `--warmup` exists in the trees of 2a11c36..2ccb1e0 only.
+# no gain and was removed after this call: `--warmup` exists in the trees of 2a11c36 to be762fe only.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 5}
