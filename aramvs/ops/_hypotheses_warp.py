@@ -5,7 +5,10 @@ The Warp paths are registered with torch as the custom ops ``aramvs::adia_hypoth
 fake and autograd registrations, so they trace under torch.compile). Outside torch.compile,
 on plain tensors, the autograd formulas call the backward implementations directly: the
 same functions, without a second trip through the custom-op dispatcher (~0.1 ms a call on
-the 2-core CPU, as much as the launch itself). CPU launches of the kernels of
+the 2-core CPU, as much as the launch itself). The regression in eager training goes further:
+it is a plain ``torch.autograd.Function`` (:class:`_RegressionFunction`) around the same two
+functions, which skips the dispatcher in the forward too and reuses the forward's Warp
+descriptors in the backward; torch.compile still gets the custom op. CPU launches of the kernels of
 ``kernels/hypotheses.py`` are tiled over disjoint pixel ranges. The regression's custom op
 returns a fourth tensor, the per-pixel sums its backward reads (the public function drops
 it; inference does not compute it).
