@@ -35,9 +35,11 @@
 # after one untimed run that compiles the kernels; then, with SMALL=1, the small ops (ADIA, depth
 # regression, both backends) and the stage-2 cost volume bf16 channels-last. The warm-up measured
 # no gain and was removed after this call: `--warmup` exists in the trees of 2a11c36 to be762fe only.
+# PART=6 bash bench/gpu_round.sh   (a short call): CUDA parity, the small ops (ADIA, depth
+# regression, both backends) and the stage-2 cost volume bf16 channels-last, forward and backward.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 5}
+NAME=round${PART:?PART=1 to 6}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -159,6 +161,14 @@ elif [ "$PART" = 5 ]; then
   step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
     --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
   sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
+elif [ "$PART" = 6 ]; then
+  step 150 "cuda parity" python3 bench/check_cuda.py --cases 2
+  grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
+  small a "$PYTHONPATH"
+  step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
+    --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
+  sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
+  small b "$PYTHONPATH"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
