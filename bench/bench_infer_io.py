@@ -49,7 +49,8 @@ def _read_all_ms(args, workers: int) -> float:
 
 def main(argv=None) -> int:
     from aramvs.data.datasets import SceneDataset
-    from aramvs.pipeline.infer import InferConfig, _view_arrays, _write_view, infer_scene
+    from aramvs.pipeline._infer_outputs import view_arrays, write_view
+    from aramvs.pipeline.infer import InferConfig, infer_scene
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scene", help="an MVSNet-layout scene (images/, cams/, pair.txt)")
@@ -82,9 +83,9 @@ def main(argv=None) -> int:
             out = Path(tmp) / f"w{int(previews)}"
             for sub in ("depth_est", "confidence", "cams", "images"):
                 (out / sub).mkdir(parents=True)
-            arrays = _view_arrays(item, ds.plan(0), res, cfg)
+            arrays = view_arrays(item, ds.plan(0), res, cfg)
             what = "write a view's files" + (" (with the PNG previews)" if previews else " (no previews)")
-            rows.append((what, _median_ms(lambda: _write_view(out, 0, arrays, cam, cfg), 5)))
+            rows.append((what, _median_ms(lambda: write_view(out, 0, arrays, cam, cfg), 5)))
         for workers in [int(x) for x in args.readers.split(",") if x.strip()]:
             rows.append((f"read every reference through the image cache, {workers} reader thread(s) "
                          f"(all {len(ds)} views)", _read_all_ms(args, workers)))

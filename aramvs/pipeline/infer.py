@@ -35,6 +35,8 @@ from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
+from aramvs.pipeline._infer_memory import check_memory
+from aramvs.pipeline._infer_outputs import log_record, view_arrays, write_view
 
 
 @dataclass(frozen=True)
@@ -104,37 +106,6 @@ class InferConfig:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
 
-def estimate_peak_bytes(H: int, W: int, n_views: int, num_planes, feature_channels, unet_base: int = 8) -> int:
-    """Rough peak memory of one inference forward pass (float32), for the guard.
-
-    Dominated per stage by the cost volume C*D*h*w, the 3D U-Net's first level
-    (2 * base * D * h * w: input and output of conv_0) and the softmax/probability volume;
-    features of all views come on top. Measured peaks are within ~1.5x of it (bench).
-    """
-    total = 0
-    feats = 0
-    for s, D, C in zip((8, 4, 2, 1), num_planes, feature_channels):
-        hw = (H // s) * (W // s)
-        feats += n_views * C * hw
-        total = max(total, hw * D * (C + 3 * unet_base + 4))
-    return 4 * (total + feats + n_views * 3 * H * W)
-
-
-def available_bytes(device: torch.device) -> int:
-    if device.type == "cuda":
-        free, _ = torch.cuda.mem_get_info(device)
-        # memory torch's caching allocator holds but does not use is free for us too
-        return int(free + torch.cuda.memory_reserved(device) - torch.cuda.memory_allocated(device))
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 1 << 62
-
-
 def _outputs_exist(out: Path, vid: int) -> bool:
     return (out / "depth_est" / f"{vid:08d}.pfm").is_file() and (out / "confidence" / f"{vid:08d}.pfm").is_file()
 
@@ -166,9 +137,9 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     Steps: open the scene (:func:`_open_scene`), prepare the output folder and refuse one
     made with other settings (:func:`_prepare_output`), pick this rank's views
     (:func:`_shard_views`) and drop those done, then per view: check the memory it needs
-    (:func:`_check_memory`), run the network (:func:`_run_network`) and write its files
-    (:func:`_write_view`, the two maps last). With ``config.io_threads`` the next views
-    are read ahead and the finished ones written behind on background threads, so the
+    (:func:`~aramvs.pipeline._infer_memory.check_memory`), run the network
+    (:func:`_run_network`) and write its files (:func:`~aramvs.pipeline._infer_outputs.write_view`,
+    the two maps last). With ``config.io_threads`` the next views are read ahead and the finished ones written behind on background threads, so the
     device does not wait on the disk.
 
     Args:
@@ -243,17 +214,17 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             _, vid, srcs = ds.items[i]
             n, _, H, W = item["images"].shape
             try:
-                _check_memory(vid, H, W, n, model, device, config.memory_fraction)
+                check_memory(vid, H, W, n, model, device, config.memory_fraction)
             except ResourceError:
                 if features is None or not features.nbytes:
                     raise
                 features.clear()  # the held feature maps give way; the view itself must fit
                 features.capacity_bytes = 0
-                _check_memory(vid, H, W, n, model, device, config.memory_fraction)
+                check_memory(vid, H, W, n, model, device, config.memory_fraction)
             computed = features.computed if features is not None else None
             res, secs, peak = _run_network(model, item, device, config.amp, vid, features, step)
             clock["network"] += secs
-            arrays = _view_arrays(item, ds.plan(i), res, config)
+            arrays = view_arrays(item, ds.plan(i), res, config)
             if on_view is not None:
                 on_view(vid, res, ds.plan(i).valid_window)
             del res
@@ -263,8 +234,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
                 rec["features_computed"] = features.computed - computed
             records[i] = rec
             t_submit = time.perf_counter()
-            writer.submit(vid, partial(_write_view, out, vid, arrays, scene.views[vid].camera, config),
-                          partial(_log_record, log, rec))
+            writer.submit(vid, partial(write_view, out, vid, arrays, scene.views[vid].camera, config),
+                          partial(log_record, log, rec))
             clock["write_wait"] += time.perf_counter() - t_submit
             if bar is not None:
                 bar.update(1)
@@ -328,11 +299,6 @@ def _load_item(ds, index: int, pin: bool) -> dict:
     if pin:
         item = {k: (v.pin_memory() if isinstance(v, torch.Tensor) else v) for k, v in item.items()}
     return item
-
-
-def _log_record(log, rec: dict) -> None:
-    log.write(json.dumps(rec) + "\n")
-    log.flush()
 
 
 def _check_method(model, config: InferConfig) -> None:
@@ -400,21 +366,6 @@ def _progress_bar(show: bool, total: int, name: str):
     return tqdm(total=total, desc=f"infer {name}", unit="view", dynamic_ncols=True)
 
 
-def _check_memory(vid: int, H: int, W: int, n: int, model, device: torch.device, fraction: float) -> None:
-    """Refuse a view whose estimated peak memory exceeds ``fraction`` of what is free."""
-    mcfg = model.config
-    if hasattr(model, "peak_bytes"):
-        need = model.peak_bytes(H, W, n)
-    else:
-        need = estimate_peak_bytes(H, W, n, mcfg.num_planes, mcfg.feature_channels, mcfg.unet_base_channels)
-    have = available_bytes(device)
-    if need > fraction * have:
-        raise ResourceError(
-            f"view {vid}: {W}x{H} with {n} views and planes {mcfg.num_planes} needs about "
-            f"{need / 2**30:.1f} GiB, more than {fraction:.0%} of the {have / 2**30:.1f} GiB "
-            f"free on {device}; lower --max-size, --num-src or --planes")
-
-
 def _run_network(model, item: dict, device: torch.device, amp: str, vid: int,
                  features: FeatureCache | None = None, step: int = 0):
     """(network outputs, seconds, peak MiB on CUDA or None) of one item; with ``features``
@@ -443,20 +394,6 @@ def _run_network(model, item: dict, device: torch.device, amp: str, vid: int,
     return res, secs, peak
 
 
-def _view_arrays(item: dict, plan, res: dict, config: InferConfig) -> dict:
-    """What :func:`_write_view` writes of a view, as host arrays cut back to the valid window
-    (taken in the calling thread, so the device memory is free before the files are written)."""
-    depth = res["depth"][0].float().cpu().numpy()
-    conf = (res["confidence"] if config.confidence == "final" else res["confidence_per_stage"][:, 0])[0]
-    conf = conf.float().cpu().numpy()
-    ys, xs = plan.valid_window
-    K = item["intrinsics"][0].double().numpy().copy()
-    K[0, 2] -= xs.start
-    K[1, 2] -= ys.start
-    return {"depth": depth[ys, xs], "confidence": conf[ys, xs], "K": K,
-            "image": item["images"][0].permute(1, 2, 0).numpy()[ys, xs]}
-
-
 def default_io_threads(device: torch.device, cpu_count: int | None = None) -> int:
     """Writer threads of :func:`infer_scene` when ``InferConfig.io_threads`` is None.
 
@@ -470,25 +407,6 @@ def default_io_threads(device: torch.device, cpu_count: int | None = None) -> in
         return 0
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
     return max(2, min(8, n // 2))
-
-
-def _write_view(out: Path, vid: int, arrays: dict, cam, config: InferConfig) -> None:
-    """The view's camera, image, previews and maps; the depth and confidence maps last
-    (their presence marks the view as done)."""
-    from aramvs.data.cams import Camera, write_cam
-    from aramvs.data.pfm import write_pfm
-    from aramvs.viz import colorize_confidence, colorize_depth, write_png
-
-    depth, conf = arrays["depth"], arrays["confidence"]
-    write_cam(out / "cams" / f"{vid:08d}_cam.txt",
-              Camera(K=arrays["K"], E=cam.E, depth_min=cam.depth_min, depth_max=cam.depth_max,
-                     depth_interval=cam.depth_interval, num_planes=cam.num_planes))
-    write_png(out / "images" / f"{vid:08d}.png", arrays["image"])
-    if config.previews:
-        write_png(out / "depth_est" / f"{vid:08d}.png", colorize_depth(depth))
-        write_png(out / "confidence" / f"{vid:08d}.png", colorize_confidence(conf))
-    write_pfm(out / "confidence" / f"{vid:08d}.pfm", conf)
-    write_pfm(out / "depth_est" / f"{vid:08d}.pfm", depth)
 
 
 def summary_table(records: list[dict]) -> str:

@@ -154,7 +154,7 @@ class TestInferFeatureCache:
         from aramvs.checkpoint import build_model, load_checkpoint
 
         calls = []
-        real = infer_mod._check_memory
+        real = infer_mod.check_memory
 
         def short_once(vid, *a, **k):
             calls.append(vid)
@@ -162,7 +162,7 @@ class TestInferFeatureCache:
                 raise ResourceError(f"view {vid}: not enough memory (test)")
             return real(vid, *a, **k)
 
-        monkeypatch.setattr(infer_mod, "_check_memory", short_once)
+        monkeypatch.setattr(infer_mod, "check_memory", short_once)
         model = build_model(load_checkpoint(ckpt), backend="torch").eval()
         t: dict = {}
         recs = infer_mod.infer_scene(scene, model, tmp_path / "o", infer_mod.InferConfig(num_src=2, previews=False),

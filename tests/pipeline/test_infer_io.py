@@ -309,8 +309,8 @@ class TestInferIOThreads:
         from aramvs.checkpoint import build_model, load_checkpoint
         from aramvs.pipeline.infer import InferConfig, infer_scene
 
-        real = infer_mod._write_view
-        monkeypatch.setattr(infer_mod, "_write_view", lambda *a, **k: (time_mod.sleep(0.2), real(*a, **k)))
+        real = infer_mod.write_view
+        monkeypatch.setattr(infer_mod, "write_view", lambda *a, **k: (time_mod.sleep(0.2), real(*a, **k)))
         model = build_model(load_checkpoint(ckpt), backend="torch").eval()
         t: dict = {}
         recs = infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=threads, previews=False),
