@@ -77,7 +77,7 @@ class ARAIMVSNet(nn.Module):
 
     def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, extrinsics: torch.Tensor,
                 depth_range: torch.Tensor, *, num_stages: int = 4,
-                features: list[torch.Tensor] | None = None) -> dict:
+                features: list[torch.Tensor] | None = None, check_values: bool = True) -> dict:
         """Depth of the reference view (view 0) of each batch item.
 
         Args:
@@ -91,6 +91,10 @@ class ARAIMVSNet(nn.Module):
                 ``images.reshape(B * N, 3, H, W)`` (at least ``num_stages`` of the four):
                 given, the feature network is not run (eval mode only: in training
                 BatchNorm would see other batches).
+            check_values: check the camera and range values (:meth:`check_camera_values`),
+                which reads one flag back from the device. False: the caller has checked
+                them already (e.g. on its host copies, as inference does), and the pass then
+                never waits for the device (it can be queued ahead, or captured in a CUDA graph).
 
         Returns:
             dict with
@@ -110,6 +114,8 @@ class ARAIMVSNet(nn.Module):
                 names the argument).
         """
         self._check_inputs(images, intrinsics, extrinsics, depth_range, num_stages)
+        if check_values:
+            self.check_camera_values(intrinsics, extrinsics, depth_range)
         cfg = self.config
         B, N, _, H, W = images.shape
         dtype = images.dtype
@@ -186,7 +192,6 @@ class ARAIMVSNet(nn.Module):
             raise ValueError(f"depth_range must be [B, 2] = [{B}, 2], got {list(depth_range.shape)}")
         if isinstance(num_stages, bool) or not isinstance(num_stages, int) or not 1 <= num_stages <= 4:
             raise ValueError(f"num_stages must be an int in 1..4, got {num_stages!r}")
-        self._check_values(intrinsics, extrinsics, depth_range)
         if self.training and any(m.training for m in self.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)):
             self._check_batchnorm_sizes(B, H, W, num_stages)  # not with frozen BatchNorm (eval mode)
 
@@ -206,9 +211,17 @@ class ARAIMVSNet(nn.Module):
                 raise ValueError(f"features[{k}] is on {f.device} but images are on {device}")
 
     @staticmethod
-    def _check_values(intrinsics, extrinsics, depth_range) -> None:
-        """Camera and range values, read back from the device once per forward (the input
-        boundary: the ops inside the network read nothing back)."""
+    def check_camera_values(intrinsics: torch.Tensor, extrinsics: torch.Tensor, depth_range: torch.Tensor) -> None:
+        """Check camera and range values: finite, invertible intrinsics and rotations,
+        0 < min < max. On the device this reads one flag back (the input boundary of
+        :meth:`forward`: the ops inside the network read nothing back).
+
+        Args:
+            intrinsics: [B, N, 3, 3]; extrinsics: [B, N, 4, 4]; depth_range: [B, 2].
+
+        Raises:
+            ValueError: naming the tensor, the batch item and the view.
+        """
         K, E = intrinsics.double(), extrinsics.double()
         finite_k = torch.isfinite(K).flatten(2).all(2)
         finite_e = torch.isfinite(E).flatten(2).all(2)

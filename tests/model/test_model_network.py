@@ -250,6 +250,21 @@ class TestARAIMVSNet:
         with pytest.raises(ValueError, match="floating-point"):
             model(images, K.long(), E, dr)
 
+    def test_check_values_off_leaves_the_values_to_the_caller(self):
+        """``check_values=False`` skips the one read-back (the caller checked its host copies
+        with ``check_camera_values``, which raises the same errors)."""
+        model = ARAIMVSNet(_tiny()).eval()
+        images, K, E, dr = _inputs(1, 3, 64, 64)
+        bad = K.clone()
+        bad[0, 2, 1] = 0.0
+        with pytest.raises(ValueError, match="intrinsics of batch item 0, view 2 is singular"):
+            ARAIMVSNet.check_camera_values(bad, E, dr)
+        with torch.no_grad():
+            model(images, bad, E, dr, check_values=False)  # no error: not checked
+            with pytest.raises(ValueError, match="is singular"):
+                model(images, bad, E, dr)
+        ARAIMVSNet.check_camera_values(K, E, dr)  # good values pass
+
     def test_batchnorm_size_error_in_training(self):
         model = ARAIMVSNet(_tiny(num_planes=(8, 8, 4, 4)))
         with pytest.raises(ValueError, match="stage-1 3D U-Net"):
