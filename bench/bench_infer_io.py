@@ -74,8 +74,8 @@ def main(argv=None) -> int:
     item = ds[0]
     _, H, W = item["images"].shape[1:]
     g = np.random.default_rng(0)
-    res = {"depth": torch.from_numpy(g.uniform(500, 900, (1, H, W)).astype(np.float32)),
-           "confidence": torch.from_numpy(g.uniform(0, 1, (1, H, W)).astype(np.float32))}
+    maps = {"depth": torch.from_numpy(g.uniform(500, 900, (H, W)).astype(np.float32)),
+            "confidence": torch.from_numpy(g.uniform(0, 1, (H, W)).astype(np.float32))}
     cam = ds.scenes[0].views[ds.items[0][1]].camera
     with tempfile.TemporaryDirectory() as tmp:
         for previews in (True, False):
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
             out = Path(tmp) / f"w{int(previews)}"
             for sub in ("depth_est", "confidence", "cams", "images"):
                 (out / sub).mkdir(parents=True)
-            arrays = view_arrays(item, ds.plan(0), res, cfg)
+            arrays = view_arrays(item, ds.plan(0), maps)
             what = "write a view's files" + (" (with the PNG previews)" if previews else " (no previews)")
             rows.append((what, _median_ms(lambda: write_view(out, 0, arrays, cam, cfg), 5)))
         for workers in [int(x) for x in args.readers.split(",") if x.strip()]:

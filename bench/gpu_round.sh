@@ -37,9 +37,22 @@
 # no gain and was removed after this call: `--warmup` exists in the trees of 2a11c36 to be762fe only.
 # PART=6 bash bench/gpu_round.sh   (a short call): CUDA parity, the small ops (ADIA, depth
 # regression, both backends) and the stage-2 cost volume bf16 channels-last, forward and backward.
+# PART=7 [OVERLAY=runs/old_overlay7] bash bench/gpu_round.sh SCENE   (twenty-ninth session): the small
+# ops (this card's depth regression against torch); bench/startup_profile.py with the host's queueing
+# time against the device's per view and torch's sync debug mode over one warm view; `aramvs infer`
+# Warp bf16 1280 end to end with one view in flight (this tree) against the loop that waited for each
+# view (OVERLAY: the old infer files laid over a copy of this tree), alternating, three pairs, after
+# one untimed run that compiles the kernels; the two loops' depth maps compared; the small ops again.
+# PART=8 bash bench/gpu_round.sh SCENE   (the same session, a second call): `aramvs infer` Warp bf16 1280
+# end to end with the network replayed from a CUDA graph (the default) and with --no-cuda-graphs,
+# alternating, three pairs, after one untimed run that compiles the kernels; the maps of the two
+# compared (within one interval, and bit for bit); bench/startup_profile.py's host/device split.
+# PART=9 bash bench/gpu_round.sh SCENE   (a third call): `aramvs infer` Warp bf16 1280 end to end with
+# the CUDA graph and 8, 12 and 14 writer threads (readers stay at 8), alternating, twice, after one
+# untimed run that compiles the kernels; one run without the graph at 8 beside them.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 6}
+NAME=round${PART:?PART=1 to 9}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -169,6 +182,56 @@ elif [ "$PART" = 6 ]; then
     --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
   sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
   small b "$PYTHONPATH"
+elif [ "$PART" = 7 ]; then
+  scene=${1:?PART=7 needs the scene}
+  ov=${OVERLAY:-runs/old_overlay7}
+  rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
+  small a "$PYTHONPATH"
+  step 120 "startup profile" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+    --views 6 --feature-cache-mib 0 --sync-debug --json "$out/startup.json"
+  sed -n '/^=== startup profile/,$p' "$log" | grep -E '^(device|\||sync debug|  [0-9]+ x)' >> "$sum"
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  for run in new1 old1 new2 old2 new3 old3; do
+    pp=$PYTHONPATH; [ "${run#old}" != "$run" ] && pp=/tmp/site:/tmp/old
+    PYTHONPATH=$pp e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
+      "${INFER[@]}"
+  done
+  python3 -m bench.compare_depths "$root/old1" "$root/new1" > "$out/compare_inflight.txt" 2>&1
+  echo "new1 vs old1: $(grep -E 'within 1 interval' "$out/compare_inflight.txt" | tail -1)" >> "$sum"
+  small b "$PYTHONPATH"
+elif [ "$PART" = 8 ]; then
+  scene=${1:?PART=8 needs the scene}
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  for run in graph1 eager1 graph2 eager2 graph3 eager3; do
+    flag=""; [ "${run#eager}" != "$run" ] && flag=--no-cuda-graphs
+    e2e "$run" "$run" "$root/$run" python3 -W always -m aramvs.cli.main infer "$scene" --out "$root/$run" \
+      "${INFER[@]}" $flag
+    grep -E 'CUDA graph could not' "$log" | tail -1 >> "$sum"
+  done
+  python3 -m bench.compare_depths "$root/eager1" "$root/graph1" > "$out/compare_graph.txt" 2>&1
+  echo "graph1 vs eager1: $(grep -E 'within 1 interval' "$out/compare_graph.txt" | tail -1)" >> "$sum"
+  python3 - "$root/eager1" "$root/graph1" >> "$sum" 2>&1 <<'PY'
+import sys
+from pathlib import Path
+a, b = Path(sys.argv[1]), Path(sys.argv[2])
+names = sorted(p.name for p in (a / "depth_est").glob("*.pfm"))
+same = [n for n in names if (a / "depth_est" / n).read_bytes() == (b / "depth_est" / n).read_bytes()]
+print(f"bit-identical depth maps, graph1 against eager1: {len(same)} of {len(names)}")
+PY
+  step 120 "startup profile" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+    --views 4 --feature-cache-mib 0 --json "$out/startup.json"
+  sed -n '/^=== startup profile/,$p' "$log" | grep -E '^\| [0-9]' >> "$sum"
+elif [ "$PART" = 9 ]; then
+  scene=${1:?PART=9 needs the scene}
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  for run in w8a w12a w14a eager8 w8b w12b w14b; do
+    n=${run//[!0-9]/}; flag=""; [ "${run#eager}" != "$run" ] && flag=--no-cuda-graphs
+    e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}" \
+      --io-threads "$n" $flag
+  done
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

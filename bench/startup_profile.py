@@ -42,6 +42,9 @@ def main(argv=None) -> int:
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     p.add_argument("--feature-cache-mib", type=int, default=1024, help="as `aramvs infer --feature-cache-mib` (0: off)")
     p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
+    p.add_argument("--sync-debug", action="store_true",
+                   help="CUDA: run the last view once more with torch's sync debug mode and list the "
+                        "operations that made the host wait for the device (there should be none)")
     p.add_argument("--json", default=None, help="write the rows here")
     args = p.parse_args(argv)
     if args.switch_interval is not None:
@@ -83,7 +86,8 @@ def main(argv=None) -> int:
             step(f"Warp module {k.module.name} loaded")
         del wp
     from aramvs.cli.infer import load_model
-    from aramvs.pipeline.infer import InferConfig, _feature_cache, _load_item, _open_scene, _run_network
+    from aramvs.pipeline._infer_launch import launch_view
+    from aramvs.pipeline.infer import InferConfig, _feature_cache, _load_item, _open_scene
     from pathlib import Path
 
     step("aramvs imports")
@@ -98,19 +102,23 @@ def main(argv=None) -> int:
         torch.cuda.synchronize(dev)
     step("model to the device")
     todo = list(range(min(args.views, len(ds))))
-    features = _feature_cache(model, ds, todo, cfg)
+    features = _feature_cache(model, ds, todo, cfg, dev)
     prof_text = None
+    split = []  # per view: the host's time queueing the pass, the device's time of it (ms)
     for step_i, i in enumerate(todo):
         item = _load_item(ds, i, pin=cuda)
         step(f"view {ds.items[i][1]}: read")
         prof = cProfile.Profile() if (args.profile and step_i == 0) else None
         with (prof if prof is not None else nullcontext()):
-            _, secs, _ = _run_network(model, item, dev, args.amp, ds.items[i][1], features, step_i)
+            launched = launch_view(model, item, dev, args.amp, ds.items[i][1], features=features, step=step_i)
+            secs = launched.wait()
+        split.append((ds.items[i][1], 1000 * launched.host_seconds, 1000 * secs))
         if prof is not None:
             s = io.StringIO()
             pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(25)
             prof_text = s.getvalue()
         step(f"view {ds.items[i][1]}: network ({features.computed if features else '-'} features so far)")
+    syncs = _sync_points(model, item, dev, args.amp, ds.items[i][1]) if args.sync_debug and cuda else None
     total = time.perf_counter() - T0
     from aramvs.bench.harness import device_name
 
@@ -120,12 +128,47 @@ def main(argv=None) -> int:
     for what, s in rows:
         print(f"| {what} | {s:.3f} |")
     print(f"| total since the script started | {total:.3f} |")
+    print("| view | host queueing the pass ms | the device's time ms |\n|---|---|---|")
+    for vid, host_ms, dev_ms in split:
+        print(f"| {vid} | {host_ms:.1f} | {dev_ms:.1f} |")
+    if syncs is not None:
+        print(f"sync debug: {sum(syncs.values())} synchronising operations in one warm view")
+        for where, n in sorted(syncs.items(), key=lambda kv: -kv[1])[:20]:
+            print(f"  {n} x {where}")
     if prof_text:
         print("\ncProfile of the first view (tottime):\n" + prof_text)
     if args.json:
         Path(args.json).write_text(json.dumps({"device": device_name(dev), "rows": [
-            {"what": w, "s": round(s, 4)} for w, s in rows]}, indent=1))
+            {"what": w, "s": round(s, 4)} for w, s in rows], "views": [
+            {"view": v, "host_queue_ms": round(h, 2), "device_ms": round(d, 2)} for v, h, d in split],
+            "sync_points": syncs}, indent=1))
     return 0
+
+
+def _sync_points(model, item, dev, amp: str, vid: int) -> dict[str, int]:
+    """Where one view's pass (:func:`aramvs.pipeline._infer_launch.launch_view`) made the host
+    wait for the device: torch's sync debug warnings, counted per calling line."""
+    import warnings
+
+    import torch
+
+    from aramvs.pipeline._infer_launch import launch_view
+
+    torch.cuda.synchronize(dev)
+    found: dict[str, int] = {}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        torch.cuda.set_sync_debug_mode("warn")
+        try:
+            launched = launch_view(model, item, dev, amp, vid)
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+    launched.wait()
+    for w in caught:
+        if "synchroniz" in str(w.message):
+            key = f"{w.filename}:{w.lineno}: {str(w.message).splitlines()[0][:100]}"
+            found[key] = found.get(key, 0) + 1
+    return found
 
 
 if __name__ == "__main__":

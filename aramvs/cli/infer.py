@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "
                         "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
+    p.add_argument("--no-cuda-graphs", action="store_true",
+                   help="network on CUDA: queue every view's kernels one by one instead of replaying the pass "
+                        "from a CUDA graph captured at the second view (the default; same depth maps)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (e.g. for log files)")
     add_backend(p)
 
@@ -110,7 +113,11 @@ def resolve_device(name: str):
 
 
 def timing_line(t: dict) -> str:
-    """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings)."""
+    """Where this rank's wall time went (:func:`aramvs.pipeline.infer.infer_scene`'s timings).
+
+    "network" is the host's time in the network (queueing it, then waiting for the device);
+    on CUDA the device's own time of the views (``network_device``) overlaps the rest and is
+    printed beside it."""
     other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
@@ -119,8 +126,13 @@ def timing_line(t: dict) -> str:
     if "features_computed" in t:
         n = t["features_computed"] + t["features_reused"]
         feats = f"; features computed for {t['features_computed']} of {n} views used"
+    if "graph_replays" in t:
+        feats += f"; {t['graph_replays']} views replayed from a CUDA graph"
+    dev = ""
+    if t.get("device_wait", 0) > 0 or "graph_replays" in t:  # CUDA
+        dev = f" (waiting for the device {t['device_wait']:.2f} s; the device's time {t['network_device']:.2f} s)"
     return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
-            f"{t['network']:.2f} s, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
+            f"{t['network']:.2f} s{dev}, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
             f"copies and checks {max(other, 0.0):.2f} s{feats}")
 
 
@@ -136,7 +148,8 @@ def run(args) -> int:
         model_id = ckpt["_sha256"]
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
-                      io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib)
+                      io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib,
+                      cuda_graphs=not args.no_cuda_graphs)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

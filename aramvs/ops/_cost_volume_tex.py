@@ -37,6 +37,25 @@ MIN_SAMPLES = 100_000_000
 
 _lock = threading.Lock()
 _cache: OrderedDict[tuple, tuple] = OrderedDict()  # key -> (texture, bytes)
+_held: dict[int, int] = {}  # CUDA stream handle -> holders: its textures are never dropped
+
+
+def hold_textures(cuda_stream: int) -> None:
+    """Keep the textures of this CUDA stream (its handle) cached until
+    :func:`release_textures`: a CUDA graph captured on the stream reads them at every
+    replay, where no Python code runs to refill or re-create them."""
+    with _lock:
+        _held[cuda_stream] = _held.get(cuda_stream, 0) + 1
+
+
+def release_textures(cuda_stream: int) -> None:
+    """Undo one :func:`hold_textures`; the stream's textures are then dropped like any other."""
+    with _lock:
+        n = _held.get(cuda_stream, 0) - 1
+        if n > 0:
+            _held[cuda_stream] = n
+        else:
+            _held.pop(cuda_stream, None)
 
 
 def sampler(ref: torch.Tensor, src: torch.Tensor, depth: torch.Tensor, save_mean: bool = False) -> str:
@@ -117,12 +136,13 @@ def _texture(wp, texels: torch.Tensor, device: str, stream):
     key = (device, stream.cuda_stream, h, w, texels.dtype)
     entry = _cache.get(key)
     if entry is None:
-        if len(_cache) >= MAX_TEXTURES:
+        droppable = [k for k in _cache if k[1] not in _held]
+        if len(_cache) >= MAX_TEXTURES and droppable:
             # a launch in flight may still read the texture dropped: wait for the device first
-            # (only past MAX_TEXTURES shapes, e.g. a new image size)
+            # (only past MAX_TEXTURES shapes, e.g. a new image size); held ones stay
             wp.synchronize_device(device)
-            while len(_cache) >= MAX_TEXTURES:
-                _cache.popitem(last=False)
+            for k in droppable[:len(_cache) - MAX_TEXTURES + 1]:
+                del _cache[k]
         entry = _cache[key] = (make(), texels.numel() * texels.element_size())
     _cache.move_to_end(key)
     tex = entry[0]

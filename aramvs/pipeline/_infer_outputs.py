@@ -7,12 +7,17 @@ import json
 from pathlib import Path
 
 
-def view_arrays(item: dict, plan, res: dict, config) -> dict:
-    """What :func:`write_view` writes of a view, as host arrays cut back to the valid window
-    (taken in the calling thread, so the device memory is free before the files are written)."""
-    depth = res["depth"][0].float().cpu().numpy()
-    conf = (res["confidence"] if config.confidence == "final" else res["confidence_per_stage"][:, 0])[0]
-    conf = conf.float().cpu().numpy()
+def view_arrays(item: dict, plan, maps: dict) -> dict:
+    """What :func:`write_view` writes of a view, as host arrays cut back to the valid window.
+
+    Args:
+        item: the view's dataset item (its host images and intrinsics).
+        plan: the item's resize plan (its ``valid_window``: the image inside the padding).
+        maps: "depth" and "confidence", float32 [H, W] host tensors
+            (:class:`aramvs.pipeline._infer_launch.LaunchedView`'s, once it has been waited for).
+    """
+    depth = maps["depth"].numpy()
+    conf = maps["confidence"].numpy()
     ys, xs = plan.valid_window
     K = item["intrinsics"][0].double().numpy().copy()
     K[0, 2] -= xs.start

@@ -13,8 +13,9 @@ Output folder (a scene layout of its own, so fusion needs nothing else):
 Every file is written atomically; a view whose depth and confidence maps exist is skipped,
 so an interrupted run resumed with the same command finishes the job and gives the same
 files as an uninterrupted one. Under torchrun the views are sharded across ranks. Reading
-and writing overlap the network (``InferConfig.io_threads``), and on the CPU each image's
-feature maps are computed once for all the references that use it
+and writing overlap the network (``InferConfig.io_threads``), on CUDA one view's network is
+queued while the host finishes the view before (:mod:`aramvs.pipeline._infer_launch`), and on
+the CPU each image's feature maps are computed once for all the references that use it
 (``InferConfig.feature_cache_mib``).
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from contextlib import nullcontext
+import warnings
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -31,12 +32,17 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
-from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_features import FeatureCache
+from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, Writer
 from aramvs.pipeline._infer_memory import check_memory
 from aramvs.pipeline._infer_outputs import log_record, view_arrays, write_view
+
+
+# reading threads at most (and as many image decoders), whatever the writers: a view needs about
+# one new image decoded, and eight kept the network fed on the GPU machines (bench/RESULTS.md)
+MAX_READERS = 8
 
 
 @dataclass(frozen=True)
@@ -54,8 +60,9 @@ class InferConfig:
         memory_fraction: refuse a view whose estimated peak memory exceeds this share of
             the free device memory (the message names the settings to lower).
         views: only these reference views (None: all).
-        io_threads: threads that write finished views in the background, and as many that
-            read the next views ahead (see :mod:`aramvs.pipeline._infer_io`); 0 reads and
+        io_threads: threads that write finished views in the background, and as many (at
+            most :data:`MAX_READERS`) that read the next views ahead (see
+            :mod:`aramvs.pipeline._infer_io`); 0 reads and
             writes in the calling thread, one view after the other. None (default):
             :func:`default_io_threads` (on CUDA half the cores, 2 to 8; 0 on the
             CPU, where the network already keeps every core busy and the threads slowed it,
@@ -72,6 +79,10 @@ class InferConfig:
             :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). Not part of
             the output folder's fingerprint: the maps are the same on the CPU; on CUDA
             16-bit convolutions of one image and of seven round differently.
+        cuda_graphs: on CUDA, replay the network's pass from a CUDA graph captured at the
+            second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
+            launch a view instead of hundreds of kernels. Used for the network without the
+            feature cache and without ``on_view``; the maps are the same numbers.
     """
 
     num_src: int = 4
@@ -84,6 +95,7 @@ class InferConfig:
     io_threads: int | None = None
     image_cache_mib: int = 1024
     feature_cache_mib: int | None = None
+    cuda_graphs: bool = True
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -102,6 +114,8 @@ class InferConfig:
                 isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int)
                 or self.feature_cache_mib < 0):
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
+        if not isinstance(self.cuda_graphs, bool):
+            raise ConfigError(f"infer: cuda_graphs must be True or False, got {self.cuda_graphs!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -137,9 +151,10 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     Steps: open the scene (:func:`_open_scene`), prepare the output folder and refuse one
     made with other settings (:func:`_prepare_output`), pick this rank's views
     (:func:`_shard_views`) and drop those done, then per view: check the memory it needs
-    (:func:`~aramvs.pipeline._infer_memory.check_memory`), run the network
-    (:func:`_run_network`) and write its files (:func:`~aramvs.pipeline._infer_outputs.write_view`,
-    the two maps last). With ``config.io_threads`` the next views are read ahead and the finished ones written behind on background threads, so the
+    (:func:`~aramvs.pipeline._infer_memory.check_memory`), launch the network
+    (:func:`~aramvs.pipeline._infer_launch.launch_view`; on CUDA the next view is launched
+    before this one's maps are waited for, so the device does not idle between views) and
+    write its files (:func:`~aramvs.pipeline._infer_outputs.write_view`, the two maps last). With ``config.io_threads`` the next views are read ahead and the finished ones written behind on background threads, so the
     device does not wait on the disk.
 
     Args:
@@ -158,10 +173,13 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             the scene and the folder, and ``setup_model``, the model moved to the device,
             which on CUDA starts the device's context), ``read_wait`` (the
             loop waiting for the next item; the reading itself without I/O threads),
-            ``network`` (the views' network times), ``write_wait`` (blocked on the writers'
+            ``network`` (the host's time in the network: queueing the views' passes and
+            waiting for their maps, of it ``device_wait`` the waiting), ``network_device``
+            (the sum of the views' network seconds; on CUDA the device's time, which
+            overlaps the host's other work), ``write_wait`` (blocked on the writers'
             full queue; the writing itself without I/O threads), ``drain`` (the writes left
-            after the last view) and ``total``; the rest of ``total`` is the copies to the
-            host and the checks between. With the feature cache also the counts
+            after the last view) and ``total``; the rest of ``total`` is the host's checks
+            and bookkeeping between. With the feature cache also the counts
             ``features_computed`` and ``features_reused`` (views).
         on_view: if given, called as ``on_view(view, outputs, window)`` for every view
             inferred now (not those skipped as done), with the network's output dict (batch
@@ -170,11 +188,12 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             (the scoreboard's P_numD and stage-2 range, :class:`aramvs.pipeline.evaluate.RangeStats`).
 
     Returns:
-        One record per view of this shard: view, status ("done" | "skipped"), seconds,
-        peak_mb, size.
+        One record per view of this shard: view, status ("done" | "skipped"), seconds (the
+        network's: on CUDA the device's time between events around it), peak_mb, size.
     """
     t_start = time.perf_counter()
-    clock = {"read_wait": 0.0, "network": 0.0, "write_wait": 0.0, "drain": 0.0}
+    clock = {"read_wait": 0.0, "network": 0.0, "network_device": 0.0, "device_wait": 0.0, "write_wait": 0.0,
+             "drain": 0.0}
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
@@ -202,54 +221,91 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     pin = device.type == "cuda"
     threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
-    ds.image_reader.start_decoders(threads)
-    reader = _reader(ds, todo, pin, threads)
+    readers = min(threads, MAX_READERS)
+    ds.image_reader.start_decoders(readers)
+    reader = _reader(ds, todo, pin, readers)
     writer = Writer(threads, depth=2 * threads)
     features = _feature_cache(model, ds, todo, config, device)
+    graphed = _graphed(model, config, device, features, on_view)
     clock["setup"] = time.perf_counter() - t_start
+    lag = _views_in_flight(device)
+    pending: list[tuple] = []  # the views launched and not yet finished (at most ``lag``)
+
+    def finish(i: int, item: dict, launched, computed) -> None:
+        """Wait for a launched view's maps, then hand its files to the writers."""
+        _, vid, srcs = ds.items[i]
+        t_dev = time.perf_counter()
+        secs = launched.wait()
+        clock["device_wait"] += time.perf_counter() - t_dev
+        clock["network"] += launched.host_seconds + time.perf_counter() - t_dev
+        clock["network_device"] += secs
+        arrays = view_arrays(item, ds.plan(i), launched.maps)
+        if on_view is not None:
+            on_view(vid, launched.outputs, ds.plan(i).valid_window)
+        launched.outputs = None
+        H, W = launched.maps["depth"].shape
+        rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": launched.peak_mb, "size": [W, H],
+               "sources": list(srcs), "device": str(device)}
+        if computed is not None:
+            rec["features_computed"] = computed
+        records[i] = rec
+        t_submit = time.perf_counter()
+        writer.submit(vid, partial(write_view, out, vid, arrays, scene.views[vid].camera, config),
+                      partial(log_record, log, rec))
+        clock["write_wait"] += time.perf_counter() - t_submit
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(view=vid, s=f"{secs:.2f}")
+
     try:
-        t_wait = time.perf_counter()
-        for step, (i, item) in enumerate(reader):
-            clock["read_wait"] += time.perf_counter() - t_wait
-            _, vid, srcs = ds.items[i]
-            n, _, H, W = item["images"].shape
-            try:
-                check_memory(vid, H, W, n, model, device, config.memory_fraction)
-            except ResourceError:
-                if features is None or not features.nbytes:
-                    raise
-                features.clear()  # the held feature maps give way; the view itself must fit
-                features.capacity_bytes = 0
-                check_memory(vid, H, W, n, model, device, config.memory_fraction)
-            computed = features.computed if features is not None else None
-            res, secs, peak = _run_network(model, item, device, config.amp, vid, features, step)
-            clock["network"] += secs
-            arrays = view_arrays(item, ds.plan(i), res, config)
-            if on_view is not None:
-                on_view(vid, res, ds.plan(i).valid_window)
-            del res
-            rec = {"view": vid, "status": "done", "seconds": secs, "peak_mb": peak, "size": [W, H],
-                   "sources": list(srcs), "device": str(device)}
-            if features is not None:
-                rec["features_computed"] = features.computed - computed
-            records[i] = rec
-            t_submit = time.perf_counter()
-            writer.submit(vid, partial(write_view, out, vid, arrays, scene.views[vid].camera, config),
-                          partial(log_record, log, rec))
-            clock["write_wait"] += time.perf_counter() - t_submit
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(view=vid, s=f"{secs:.2f}")
+        try:
             t_wait = time.perf_counter()
+            for step, (i, item) in enumerate(reader):
+                clock["read_wait"] += time.perf_counter() - t_wait
+                vid = ds.items[i][1]
+                n, _, H, W = item["images"].shape
+                try:
+                    check_memory(vid, H, W, n, model, device, config.memory_fraction)
+                except ResourceError:
+                    if features is None or not features.nbytes:
+                        raise
+                    features.clear()  # the held feature maps give way; the view itself must fit
+                    features.capacity_bytes = 0
+                    check_memory(vid, H, W, n, model, device, config.memory_fraction)
+                computed = features.computed if features is not None else None
+                launched = launch_view(model, item, device, config.amp, vid, confidence=config.confidence,
+                                       features=features, step=step, keep_outputs=on_view is not None,
+                                       graphed=graphed)
+                if features is not None:
+                    computed = features.computed - computed
+                pending.append((i, item, launched, computed))
+                while len(pending) > lag:
+                    finish(*pending.pop(0))
+                t_wait = time.perf_counter()
+        except BaseException:
+            # on CUDA the view launched before the failure is queued ahead of it: its files are
+            # written before the error surfaces (the read, memory check or launch of the next view)
+            while pending:
+                finish(*pending.pop(0))
+            raise
+        while pending:
+            finish(*pending.pop(0))
         t_drain = time.perf_counter()
         writer.finish()
         clock["drain"] = time.perf_counter() - t_drain
         clock["total"] = time.perf_counter() - t_start
         if features is not None:
             clock["features_computed"], clock["features_reused"] = features.computed, features.reused
+        if graphed is not None:
+            clock["graph_replays"] = graphed.replays
+            if graphed.failure is not None:
+                warnings.warn(f"infer: the network's CUDA graph could not be captured ({graphed.failure}); "
+                              f"the views ran without it", RuntimeWarning, stacklevel=2)
         if timings is not None:
             timings.update(clock)
     finally:
+        if graphed is not None:
+            graphed.close()
         reader.close()
         ds.image_reader.close()
         writer.close()
@@ -257,6 +313,24 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         if bar is not None:
             bar.close()
     return [records[i] for i in indices]
+
+
+def _graphed(model, config: InferConfig, device: torch.device, features, on_view):
+    """The CUDA-graph runner of the network for this run, or None (off, not CUDA, the plane
+    sweep, the feature cache or ``on_view`` in use: they need the eager pass)."""
+    if not (config.cuda_graphs and device.type == "cuda" and hasattr(model, "check_camera_values")
+            and features is None and on_view is None):
+        return None
+    from aramvs.pipeline._infer_graph import GraphedNetwork
+
+    return GraphedNetwork(model, config.amp, device)
+
+
+def _views_in_flight(device: torch.device) -> int:
+    """Views launched ahead of the one whose maps the loop waits for: 1 on CUDA (the next
+    view is queued before this one's maps are waited for, :mod:`aramvs.pipeline._infer_launch`),
+    0 on the CPU (the network has finished when its call returns)."""
+    return 1 if device.type == "cuda" else 0
 
 
 def _feature_cache(model, ds, todo: list[int], config: InferConfig, device: torch.device) -> FeatureCache | None:
@@ -364,34 +438,6 @@ def _progress_bar(show: bool, total: int, name: str):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=f"infer {name}", unit="view", dynamic_ncols=True)
-
-
-def _run_network(model, item: dict, device: torch.device, amp: str, vid: int,
-                 features: FeatureCache | None = None, step: int = 0):
-    """(network outputs, seconds, peak MiB on CUDA or None) of one item; with ``features``
-    (item ``step`` of its schedule) the views' feature maps come from the cache (those not
-    held are computed, inside the timed window)."""
-    batch = {k: (v.unsqueeze(0).to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v)
-             for k, v in item.items()}
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-        torch.cuda.reset_peak_memory_stats(device)
-    t0 = time.perf_counter()
-    try:
-        with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
-                               if amp == "bf16" and device.type == "cuda" else nullcontext()):
-            extra = {} if features is None else {"features": features.features(step, batch["images"][0])}
-            res = model(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"], **extra)
-    except torch.cuda.OutOfMemoryError:
-        n, _, H, W = item["images"].shape
-        raise ResourceError(f"view {vid}: out of GPU memory at {W}x{H} with {n} views and planes "
-                            f"{model.config.num_planes}; lower --max-size, --num-src or --planes") from None
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-    secs = time.perf_counter() - t0
-    # the cost volume's cached source textures live outside torch's allocator: added whole
-    peak = (torch.cuda.max_memory_allocated(device) + cached_texture_bytes()) / 2**20 if device.type == "cuda" else None
-    return res, secs, peak
 
 
 def default_io_threads(device: torch.device, cpu_count: int | None = None) -> int:

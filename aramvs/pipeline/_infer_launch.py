@@ -1,0 +1,131 @@
+"""One view's network pass in :func:`aramvs.pipeline.infer.infer_scene`, queued without waiting.
+
+On CUDA, :func:`launch_view` queues the view's copies to the device, the network and the
+copies of its two maps back into page-locked host memory, and returns at once: nothing in
+it waits for the device. The loop then reads, checks and launches the next view while the
+device still works on this one, and only afterwards waits for this view's maps
+(:meth:`LaunchedView.wait`). The device so never idles while the host copies maps, checks
+memory, queues writes or takes the next item (the loop before waited for the device twice a
+view: before the network, to time it, and for each map it copied back). A view's network
+time is then the device's time between two events around the network, not the host's.
+
+The camera values are checked on the item's host copies before anything is queued (the
+network's own check reads a flag back from the device, which would make the host wait for
+the view before). On the CPU everything runs in the call; the maps are the same numbers
+either way.
+"""
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+
+import torch
+
+from aramvs.errors import ResourceError, SceneFormatError
+from aramvs.ops.cost_volume import cached_texture_bytes
+
+
+@dataclass
+class LaunchedView:
+    """A view whose network pass and map copies are queued (CUDA) or done (CPU).
+
+    Attributes:
+        maps: "depth" and "confidence", float32 [H, W] host tensors (page-locked on CUDA:
+            their values are there once :meth:`wait` has returned).
+        outputs: the network's output dict on the device, kept only when asked for
+            (``keep_outputs``), else None.
+        peak_mb: the device's peak memory during the pass in MiB (CUDA), else None.
+        host_seconds: the host's time in :func:`launch_view` (queueing the pass, on CUDA).
+    """
+
+    maps: dict[str, torch.Tensor]
+    outputs: dict | None
+    peak_mb: float | None
+    host_seconds: float
+    _seconds: float | None = None
+    _events: tuple | None = None  # (start, end, copied) CUDA events
+
+    def wait(self) -> float:
+        """Block until the maps are on the host; return the network's seconds (CUDA: the
+        device's time between the events before and after the pass)."""
+        if self._events is not None:
+            start, end, copied = self._events
+            copied.synchronize()
+            self._seconds = start.elapsed_time(end) / 1000.0
+            self._events = None
+        return self._seconds
+
+
+def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, confidence: str = "final",
+                features=None, step: int = 0, keep_outputs: bool = False, graphed=None) -> LaunchedView:
+    """Queue one item's network pass and the copies of its maps to the host.
+
+    Args:
+        model: the network (or the plane sweep), in eval mode on ``device``.
+        item: a dataset item (unbatched: images [V, 3, H, W], page-locked on CUDA).
+        amp: "bf16" (autocast on CUDA) or "off".
+        vid: the reference view (for the out-of-memory message).
+        confidence: "final" (the last stage's) or "stage1" (the coarse stage's).
+        features: a :class:`aramvs.pipeline._infer_features.FeatureCache` with ``step`` the
+            item's place in its schedule, or None (the whole network on the item's views).
+        keep_outputs: keep the network's output dict on the device (for ``on_view``).
+        graphed: a :class:`aramvs.pipeline._infer_graph.GraphedNetwork` of ``model`` to run the
+            pass (from its CUDA graphs), or None (the model itself). Its outputs are
+            overwritten by its next call: not with ``keep_outputs`` or ``features``.
+
+    Raises:
+        ResourceError: the device ran out of memory for the view (names the settings to lower).
+        SceneFormatError: the view's camera or depth range values are unusable (names the view).
+    """
+    if graphed is not None and (keep_outputs or features is not None):
+        raise ValueError("internal: a graphed pass neither keeps its outputs nor takes cached features")
+    t0 = time.perf_counter()
+    cuda = device.type == "cuda"
+    extra = {}
+    check = getattr(model, "check_camera_values", None)
+    if check is not None:
+        # on the host copies: the pass on the device then reads nothing back
+        try:
+            check(item["intrinsics"][None], item["extrinsics"][None], item["depth_range"][None])
+        except ValueError as e:
+            raise SceneFormatError(None, f"reference view {vid}: {e}") from None
+        extra["check_values"] = False
+    batch = {k: (v.unsqueeze(0).to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v)
+             for k, v in item.items()}
+    events = None
+    if cuda:
+        torch.cuda.reset_peak_memory_stats(device)
+        events = tuple(torch.cuda.Event(enable_timing=i < 2) for i in range(3))
+        events[0].record()
+    try:
+        if graphed is not None:
+            res = graphed(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"])
+        else:
+            with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
+                                   if amp == "bf16" and cuda else nullcontext()):
+                if features is not None:
+                    extra["features"] = features.features(step, batch["images"][0])
+                res = model(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"], **extra)
+    except torch.cuda.OutOfMemoryError:
+        n, _, H, W = item["images"].shape
+        raise ResourceError(f"view {vid}: out of GPU memory at {W}x{H} with {n} views and planes "
+                            f"{model.config.num_planes}; lower --max-size, --num-src or --planes") from None
+    conf = res["confidence"] if confidence == "final" else res["confidence_per_stage"][:, 0]
+    on_device = {"depth": res["depth"][0], "confidence": conf[0]}
+    if not cuda:
+        maps = {k: v.float() for k, v in on_device.items()}
+        secs = time.perf_counter() - t0
+        return LaunchedView(maps, res if keep_outputs else None, None, secs, _seconds=secs)
+    events[1].record()
+    maps = {}
+    for k, v in on_device.items():
+        maps[k] = torch.empty(v.shape, dtype=torch.float32, pin_memory=True)
+        maps[k].copy_(v.float(), non_blocking=True)
+    events[2].record()
+    # the allocator's peak is known on the host as soon as the pass is queued
+    peak = torch.cuda.max_memory_allocated(device)
+    if graphed is not None:  # a replay allocates nothing: its capture's peak is the pass's
+        peak = max(peak, graphed.peak_bytes())
+    peak = (peak + cached_texture_bytes()) / 2**20
+    return LaunchedView(maps, res if keep_outputs else None, peak, time.perf_counter() - t0, _events=events)
