@@ -49,7 +49,9 @@
 # compared (within one interval, and bit for bit); bench/startup_profile.py's host/device split.
 # PART=9 bash bench/gpu_round.sh SCENE   (a third call): `aramvs infer` Warp bf16 1280 end to end with
 # the CUDA graph and 8, 12 and 14 writer threads (readers stay at 8), alternating, twice, after one
-# untimed run that compiles the kernels; one run without the graph at 8 beside them.
+# untimed run that compiles the kernels; one run without the graph at 8 beside them. RUNS="g8a e8a ..."
+# picks other runs (a name's number: the I/O threads; a name starting with "e": --no-cuda-graphs), and
+# COMPARE="A B" compares the depth maps of runs A and B.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 9}
@@ -227,11 +229,16 @@ elif [ "$PART" = 9 ]; then
   scene=${1:?PART=9 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  for run in w8a w12a w14a eager8 w8b w12b w14b; do
-    n=${run//[!0-9]/}; flag=""; [ "${run#eager}" != "$run" ] && flag=--no-cuda-graphs
+  for run in ${RUNS:-w8a w12a w14a eager8 w8b w12b w14b}; do
+    n=${run//[!0-9]/}; flag=""; [ "${run#e}" != "$run" ] && flag=--no-cuda-graphs
     e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}" \
       --io-threads "$n" $flag
   done
+  if [ -n "${COMPARE:-}" ]; then
+    set -- $COMPARE
+    python3 -m bench.compare_depths "$root/$1" "$root/$2" > "$out/compare_$1_$2.txt" 2>&1
+    echo "$2 vs $1: $(grep -E 'within 1 interval' "$out/compare_$1_$2.txt" | tail -1)" >> "$sum"
+  fi
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

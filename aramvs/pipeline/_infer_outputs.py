@@ -10,20 +10,25 @@ from pathlib import Path
 def view_arrays(item: dict, plan, maps: dict) -> dict:
     """What :func:`write_view` writes of a view, as host arrays cut back to the valid window.
 
+    The arrays are copies: the item's images and the maps sit in page-locked buffers on CUDA,
+    which go back to torch's pinned-memory cache (for the next views' reads and copies) as
+    soon as the loop lets go of them, not when a writer thread gets to the view. Held by the
+    writers' queue instead, every view read needed fresh page-locked memory (128 MiB at
+    1280x960 with seven views), whose allocation holds the driver's lock while the pages
+    are locked.
+
     Args:
         item: the view's dataset item (its host images and intrinsics).
         plan: the item's resize plan (its ``valid_window``: the image inside the padding).
         maps: "depth" and "confidence", float32 [H, W] host tensors
             (:class:`aramvs.pipeline._infer_launch.LaunchedView`'s, once it has been waited for).
     """
-    depth = maps["depth"].numpy()
-    conf = maps["confidence"].numpy()
     ys, xs = plan.valid_window
     K = item["intrinsics"][0].double().numpy().copy()
     K[0, 2] -= xs.start
     K[1, 2] -= ys.start
-    return {"depth": depth[ys, xs], "confidence": conf[ys, xs], "K": K,
-            "image": item["images"][0].permute(1, 2, 0).numpy()[ys, xs]}
+    return {"depth": maps["depth"].numpy()[ys, xs].copy(), "confidence": maps["confidence"].numpy()[ys, xs].copy(),
+            "K": K, "image": item["images"][0, :, ys, xs].permute(1, 2, 0).numpy().copy()}
 
 
 def write_view(out: Path, vid: int, arrays: dict, cam, config) -> None:

@@ -370,3 +370,24 @@ class TestGraphedPassIsUsed:
         infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, feature_cache_mib=0), progress=False,
                     timings=t)
         assert Runner.calls == 6 and Runner.closed and t["graph_replays"] == 0
+
+
+class TestViewArrays:
+    def test_copies_cut_to_the_window(self, scene):
+        """Nothing handed to the writers shares memory with the item or the maps (their
+        page-locked buffers go back to the cache at once on CUDA)."""
+        from aramvs.data.datasets import SceneDataset
+        from aramvs.pipeline._infer_outputs import view_arrays
+
+        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
+        item = ds[2]
+        H, W = item["images"].shape[-2:]
+        maps = {"depth": torch.rand(H, W), "confidence": torch.rand(H, W)}
+        arrays = view_arrays(item, ds.plan(2), maps)
+        ys, xs = ds.plan(2).valid_window
+        np.testing.assert_array_equal(arrays["depth"], maps["depth"].numpy()[ys, xs])
+        np.testing.assert_array_equal(arrays["confidence"], maps["confidence"].numpy()[ys, xs])
+        np.testing.assert_array_equal(arrays["image"], item["images"][0].permute(1, 2, 0).numpy()[ys, xs])
+        for k, src in (("depth", maps["depth"]), ("confidence", maps["confidence"]), ("image", item["images"])):
+            assert not np.shares_memory(arrays[k], src.numpy()), k
+            assert arrays[k].flags.c_contiguous
