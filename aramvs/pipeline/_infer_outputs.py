@@ -15,7 +15,8 @@ def view_arrays(item: dict, plan, maps: dict) -> dict:
     soon as the loop lets go of them, not when a writer thread gets to the view. Held by the
     writers' queue instead, every view read needed fresh page-locked memory (128 MiB at
     1280x960 with seven views), whose allocation holds the driver's lock while the pages
-    are locked.
+    are locked. The image stays [3, h, w] here (copying it into [h, w, 3] order took six
+    times as long on the 2-core CPU); :func:`write_view` transposes it on its own thread.
 
     Args:
         item: the view's dataset item (its host images and intrinsics).
@@ -28,7 +29,7 @@ def view_arrays(item: dict, plan, maps: dict) -> dict:
     K[0, 2] -= xs.start
     K[1, 2] -= ys.start
     return {"depth": maps["depth"].numpy()[ys, xs].copy(), "confidence": maps["confidence"].numpy()[ys, xs].copy(),
-            "K": K, "image": item["images"][0, :, ys, xs].permute(1, 2, 0).numpy().copy()}
+            "K": K, "image": item["images"][0, :, ys, xs].numpy().copy()}  # [3, h, w]: a plain copy
 
 
 def write_view(out: Path, vid: int, arrays: dict, cam, config) -> None:
@@ -42,7 +43,7 @@ def write_view(out: Path, vid: int, arrays: dict, cam, config) -> None:
     write_cam(out / "cams" / f"{vid:08d}_cam.txt",
               Camera(K=arrays["K"], E=cam.E, depth_min=cam.depth_min, depth_max=cam.depth_max,
                      depth_interval=cam.depth_interval, num_planes=cam.num_planes))
-    write_png(out / "images" / f"{vid:08d}.png", arrays["image"])
+    write_png(out / "images" / f"{vid:08d}.png", arrays["image"].transpose(1, 2, 0))
     if config.previews:
         write_png(out / "depth_est" / f"{vid:08d}.png", colorize_depth(depth))
         write_png(out / "confidence" / f"{vid:08d}.png", colorize_confidence(conf))

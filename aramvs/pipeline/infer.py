@@ -64,7 +64,7 @@ class InferConfig:
             most :data:`MAX_READERS`) that read the next views ahead (see
             :mod:`aramvs.pipeline._infer_io`); 0 reads and
             writes in the calling thread, one view after the other. None (default):
-            :func:`default_io_threads` (on CUDA half the cores, 2 to 8; 0 on the
+            :func:`default_io_threads` (on CUDA all cores but two, 2 to 14; 0 on the
             CPU, where the network already keeps every core busy and the threads slowed it,
             bench/RESULTS.md). The files are the same either way.
         image_cache_mib: decoded images kept for the next references (each image of a
@@ -443,16 +443,19 @@ def _progress_bar(show: bool, total: int, name: str):
 def default_io_threads(device: torch.device, cpu_count: int | None = None) -> int:
     """Writer threads of :func:`infer_scene` when ``InferConfig.io_threads`` is None.
 
-    CUDA: half the machine's cores, at least 2 and at most 8. Writing a 1280x960 view (two
-    PFMs, three PNGs, the camera) takes ~300 ms of one core (bench/RESULTS.md): two writers
-    held the end-to-end time at ~146 ms a view on an H100, and on a 16-core H200 machine four
-    left the loop waiting 1.9-2.1 s for writes over dtu_scan24's 49 views (207-212 ms a view)
-    where eight waited 0.01-0.02 s (155-182 ms). CPU: 0 (the network uses every core).
+    CUDA: all the machine's cores but two, at least 2 and at most 14 (the readers stay at
+    most :data:`MAX_READERS`). Writing a 1280x960 view (two PFMs, three PNGs, the camera)
+    takes ~300 ms of one core on the GPU machines (bench/RESULTS.md), and with the network
+    replayed from a CUDA graph (35 ms a view on an H200) the writers set the pace: on a
+    16-core H200 machine eight writers left the loop waiting 0.8-1.7 s for them over
+    dtu_scan24's 49 views, fourteen 0.05-0.08 s (134-190 against 159-215 ms a view, four
+    alternating pairs on two machines). Earlier, without the graph, four left it waiting
+    1.9-2.1 s where eight waited 0.01-0.02 s. CPU: 0 (the network uses every core).
     """
     if device.type != "cuda":
         return 0
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
-    return max(2, min(8, n // 2))
+    return max(2, min(14, n - 2))
 
 
 def summary_table(records: list[dict]) -> str:

@@ -374,7 +374,7 @@ class TestInferIOThreads:
         from aramvs.pipeline.infer import default_io_threads
 
         cuda, cpu = torch.device("cuda"), torch.device("cpu")
-        assert [default_io_threads(cuda, n) for n in (1, 2, 8, 12, 16, 64)] == [2, 2, 4, 6, 8, 8]
+        assert [default_io_threads(cuda, n) for n in (1, 2, 8, 12, 16, 64)] == [2, 2, 6, 10, 14, 14]
         assert default_io_threads(cpu, 64) == 0
 
     @pytest.mark.parametrize("bad", [-1, 1.5, True])

@@ -387,7 +387,7 @@ class TestViewArrays:
         ys, xs = ds.plan(2).valid_window
         np.testing.assert_array_equal(arrays["depth"], maps["depth"].numpy()[ys, xs])
         np.testing.assert_array_equal(arrays["confidence"], maps["confidence"].numpy()[ys, xs])
-        np.testing.assert_array_equal(arrays["image"], item["images"][0].permute(1, 2, 0).numpy()[ys, xs])
+        np.testing.assert_array_equal(arrays["image"], item["images"][0].numpy()[:, ys, xs])
         for k, src in (("depth", maps["depth"]), ("confidence", maps["confidence"]), ("image", item["images"])):
             assert not np.shares_memory(arrays[k], src.numpy()), k
             assert arrays[k].flags.c_contiguous
