@@ -87,14 +87,13 @@ class GraphedNetwork:
                     self._shapes[key] = _Captured()
                     out = self._run(inputs)
                     _record_stream(out, current)  # read, then freed, on the caller's stream
+                elif state.graph is None:
+                    out = self._capture(state, inputs, current)
                 else:
-                    if state.graph is None:
-                        self._capture(state, inputs)
-                    else:
-                        for k, t in inputs.items():
-                            state.inputs[k].copy_(t, non_blocking=True)
-                        state.graph.replay()
-                        self.replays += 1
+                    for k, t in inputs.items():
+                        state.inputs[k].copy_(t, non_blocking=True)
+                    state.graph.replay()
+                    self.replays += 1
                     out = state.outputs
         finally:
             current.wait_stream(self.stream)
@@ -102,9 +101,10 @@ class GraphedNetwork:
             t.record_stream(self.stream)
         return out
 
-    def _capture(self, state: _Captured, inputs: dict[str, torch.Tensor]) -> None:
-        """Capture the pass from static copies of ``inputs``, then replay it for them (on
-        failure: note why, drop the graph and run ``inputs`` eagerly instead)."""
+    def _capture(self, state: _Captured, inputs: dict[str, torch.Tensor], caller: torch.cuda.Stream) -> dict:
+        """Capture the pass from static copies of ``inputs`` and replay it for them; return
+        the outputs. On failure: note why and run ``inputs`` eagerly instead (its outputs
+        then belong to the ``caller``'s stream)."""
         state.inputs = {k: t.clone() for k, t in inputs.items()}
         graph = torch.cuda.CUDAGraph()
         torch.cuda.reset_peak_memory_stats(self.device)
@@ -115,13 +115,14 @@ class GraphedNetwork:
         except Exception as e:  # noqa: BLE001 - the capture failed: eager from now on
             self.failure = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
             state.inputs = None
-            state.outputs = self._run(inputs)
-            _record_stream(state.outputs, torch.cuda.current_stream(self.device))
-            return
+            out = self._run(inputs)
+            _record_stream(out, caller)
+            return out
         state.graph, state.outputs = graph, outputs
         state.peak_bytes = torch.cuda.max_memory_allocated(self.device)
         graph.replay()
         self.replays += 1
+        return outputs
 
     def peak_bytes(self) -> int:
         """The largest device memory a captured pass held (allocated while capturing: its

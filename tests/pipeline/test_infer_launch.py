@@ -391,3 +391,118 @@ class TestViewArrays:
         for k, src in (("depth", maps["depth"]), ("confidence", maps["confidence"]), ("image", item["images"])):
             assert not np.shares_memory(arrays[k], src.numpy()), k
             assert arrays[k].flags.c_contiguous
+
+
+class _FakeStream:
+    def __init__(self, device=None):
+        self.cuda_stream = 4242
+        self.waits = 0
+
+    def wait_stream(self, other):
+        self.waits += 1
+
+    def synchronize(self):
+        pass
+
+
+class _FakeGraph:
+    def __init__(self):
+        self.replays = 0
+
+    def replay(self):
+        self.replays += 1
+
+
+class TestGraphedNetworkFlow:
+    """GraphedNetwork's steps per input shape (eager, capture, replays; the fallback), with
+    torch.cuda's stream and graph calls stood in for on the CPU: the order of calls, not the
+    device's work (that is tested on CUDA and in bench/gpu_round.sh PART=8)."""
+
+    @pytest.fixture
+    def fake_cuda(self, monkeypatch):
+        from contextlib import contextmanager, nullcontext
+
+        state = {"capture_error": None, "captures": 0}
+        stream = _FakeStream()
+
+        @contextmanager
+        def graph(g, stream=None, capture_error_mode="global"):
+            assert capture_error_mode == "thread_local"
+            state["captures"] += 1
+            if state["capture_error"] is not None:
+                raise state["capture_error"]
+            yield
+
+        monkeypatch.setattr(torch.cuda, "Stream", lambda device=None: stream)
+        monkeypatch.setattr(torch.cuda, "current_stream", lambda device=None: stream)
+        monkeypatch.setattr(torch.cuda, "stream", lambda s: nullcontext())
+        monkeypatch.setattr(torch.cuda, "CUDAGraph", _FakeGraph)
+        monkeypatch.setattr(torch.cuda, "graph", graph)
+        monkeypatch.setattr(torch.cuda, "reset_peak_memory_stats", lambda device=None: None)
+        monkeypatch.setattr(torch.cuda, "max_memory_allocated", lambda device=None: 123)
+        monkeypatch.setattr(torch.Tensor, "record_stream", lambda self, s: None)
+        return state
+
+    @staticmethod
+    def _model():
+        calls = []
+
+        class Model:
+            def __call__(self, images, K, E, r, check_values=True):
+                assert check_values is False
+                calls.append(images.clone())
+                return {"depth": images.sum((1, 2))}
+
+        return Model(), calls
+
+    def _inputs(self, value, shape=(1, 3, 3, 4, 4)):
+        return (torch.full(shape, float(value)), torch.eye(3).expand(1, 3, 3, 3), torch.eye(4).expand(1, 3, 4, 4),
+                torch.tensor([[1.0, 2.0]]))
+
+    def test_eager_then_capture_then_replays(self, fake_cuda):
+        from aramvs.ops import _cost_volume_tex
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model, calls = self._model()
+        g = GraphedNetwork(model, "off", torch.device("cuda"))
+        assert _cost_volume_tex._held.get(4242) == 1  # the graph's textures are kept
+        first = g(*self._inputs(1))
+        assert len(calls) == 1 and g.replays == 0 and fake_cuda["captures"] == 0
+        second = g(*self._inputs(2))  # captured from static copies of its inputs, then replayed
+        assert len(calls) == 2 and torch.equal(calls[1], torch.full((1, 3, 3, 4, 4), 2.0))
+        assert g.replays == 1 and fake_cuda["captures"] == 1 and g.peak_bytes() == 123
+        third = g(*self._inputs(3))  # copied into the static inputs, replayed: no Python pass
+        assert len(calls) == 2 and g.replays == 2 and third is second
+        assert torch.equal(g._shapes[next(iter(g._shapes))].inputs["images"], torch.full((1, 3, 3, 4, 4), 3.0))
+        assert first is not second and g.failure is None
+        g.close()
+        assert 4242 not in _cost_volume_tex._held and not g._shapes
+        g.close()  # twice is fine
+
+    def test_a_failed_capture_runs_eagerly_from_then_on(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model, calls = self._model()
+        g = GraphedNetwork(model, "off", torch.device("cuda"))
+        g(*self._inputs(1))
+        fake_cuda["capture_error"] = RuntimeError("operation not permitted when stream is capturing\nmore")
+        out = g(*self._inputs(2))
+        assert g.failure == "RuntimeError: operation not permitted when stream is capturing"
+        assert torch.equal(out["depth"], torch.full((1, 4, 4), 2.0 * 9)) and len(calls) == 2
+        g(*self._inputs(3))
+        assert len(calls) == 3 and g.replays == 0 and fake_cuda["captures"] == 1
+        g.close()
+
+    def test_shapes_beyond_the_kept_graphs_run_eagerly(self, fake_cuda):
+        from aramvs.pipeline import _infer_graph
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model, calls = self._model()
+        g = GraphedNetwork(model, "off", torch.device("cuda"))
+        for size in range(4, 4 + _infer_graph.MAX_GRAPHS + 1):
+            for value in (1, 2, 3):
+                g(*self._inputs(value, (1, 3, 3, size, size)))
+        # two shapes: eager, capture, replay each; the third shape: three eager passes
+        assert g.replays == 2 * _infer_graph.MAX_GRAPHS and len(calls) == 2 * _infer_graph.MAX_GRAPHS + 3
+        assert len(g._shapes) == _infer_graph.MAX_GRAPHS
+        g.close()
