@@ -282,14 +282,12 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
                 while len(pending) > lag:
                     finish(*pending.pop(0))
                 t_wait = time.perf_counter()
-        except BaseException:
-            # on CUDA the view launched before the failure is queued ahead of it: its files are
-            # written before the error surfaces (the read, memory check or launch of the next view)
+        finally:
+            # the views still in flight, also when the next view's read, memory check or launch
+            # failed: on CUDA they were queued ahead of the failure, and their files are written
+            # before the error surfaces
             while pending:
                 finish(*pending.pop(0))
-            raise
-        while pending:
-            finish(*pending.pop(0))
         t_drain = time.perf_counter()
         writer.finish()
         clock["drain"] = time.perf_counter() - t_drain
