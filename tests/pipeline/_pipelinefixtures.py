@@ -54,3 +54,9 @@ def random_checkpoint(path: Path, *, seed: int) -> Path:
     save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(), "step": 0,
                            "epoch": 0, "epoch_samples": 0, "meta": {"summary": "random init (tests)"}})
     return path
+
+
+def output_files(out: Path) -> dict[str, bytes]:
+    """An inference folder's maps, previews and text files by relative path: their bytes."""
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+            if p.is_file() and p.suffix in (".pfm", ".png", ".txt")}

@@ -16,3 +16,14 @@ def scene(tmp_path_factory):
 def ckpt(tmp_path_factory):
     """A randomly initialised small network (seed 0)."""
     return random_checkpoint(tmp_path_factory.mktemp("ck") / "tiny.pt", seed=0)
+
+
+@pytest.fixture(scope="module")
+def model_and_item(scene, ckpt):
+    """The random network (torch backend, eval mode) and the scene's item of view 1 (1 + 2 views)."""
+    from aramvs.checkpoint import build_model, load_checkpoint
+    from aramvs.data.datasets import SceneDataset
+
+    model = build_model(load_checkpoint(ckpt), backend="torch").eval()
+    ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
+    return model, ds[1]

@@ -13,6 +13,8 @@ from aramvs.cli.main import main as cli
 from aramvs.errors import AramvsError, ConfigError
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher, WriteError, Writer
 
+from _pipelinefixtures import output_files as _files
+
 
 class TestImageCache:
     def test_reads_each_path_once_while_it_fits(self):
@@ -276,11 +278,6 @@ class TestWriter:
 # ---- through infer_scene and the CLI ---------------------------------------------------------
 
 ARGS = ["--num-src", "2", "--no-progress", "--device", "cpu"]
-
-
-def _files(out: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
-            if p.is_file() and p.suffix in (".pfm", ".png", ".txt")}
 
 
 class TestInferIOThreads:
