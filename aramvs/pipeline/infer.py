@@ -236,8 +236,9 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         _, vid, srcs = ds.items[i]
         t_dev = time.perf_counter()
         secs = launched.wait()
-        clock["device_wait"] += time.perf_counter() - t_dev
-        clock["network"] += launched.host_seconds + time.perf_counter() - t_dev
+        waited = time.perf_counter() - t_dev if device.type == "cuda" else 0.0  # the CPU's pass is done
+        clock["device_wait"] += waited
+        clock["network"] += launched.host_seconds + waited
         clock["network_device"] += secs
         arrays = view_arrays(item, ds.plan(i), launched.maps)
         if on_view is not None:

@@ -319,9 +319,9 @@ class TestInferIOThreads:
         parts = t["setup"] + t["read_wait"] + t["network"] + t["write_wait"] + t["drain"]
         assert parts <= t["total"] + 1e-6
         # on the CPU the network's host time is its time: nothing is left running when it returns
-        assert t["network"] == pytest.approx(sum(r["seconds"] for r in recs), rel=1e-3)
+        assert t["network"] == pytest.approx(sum(r["seconds"] for r in recs))
         assert t["network_device"] == pytest.approx(sum(r["seconds"] for r in recs))
-        assert t["device_wait"] < 0.01
+        assert t["device_wait"] == 0.0
         # six views of 0.2 s writing each: in the calling thread, or queued behind two writers
         waited = t["write_wait"] + t["drain"]
         assert waited >= (1.15 if threads == 0 else 0.2)
