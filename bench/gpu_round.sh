@@ -52,9 +52,14 @@
 # untimed run that compiles the kernels; one run without the graph at 8 beside them. RUNS="g8a e8a ..."
 # picks other runs (a name's number: the I/O threads; a name starting with "e": --no-cuda-graphs), and
 # COMPARE="A B" compares the depth maps of runs A and B.
+# PART=10 bash bench/gpu_round.sh SCENE   (prepared for the next session, not yet run): `aramvs infer`
+# Warp bf16 1280 end to end with the defaults, after one untimed compile run, then the same under
+# bench/profile_loop.py (the main thread under cProfile: where the loop's host time goes beside the
+# I/O threads), with the CUDA graph and without; the small ops and the stage-2 cost volume bf16
+# channels-last, forward and backward.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 9}
+NAME=round${PART:?PART=1 to 10}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -239,6 +244,21 @@ elif [ "$PART" = 9 ]; then
     python3 -m bench.compare_depths "$root/$1" "$root/$2" > "$out/compare_$1_$2.txt" 2>&1
     echo "$2 vs $1: $(grep -E 'within 1 interval' "$out/compare_$1_$2.txt" | tail -1)" >> "$sum"
   fi
+elif [ "$PART" = 10 ]; then
+  scene=${1:?PART=10 needs the scene}
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  e2e defaults defaults "$root/defaults" python3 -m aramvs.cli.main infer "$scene" --out "$root/defaults" "${INFER[@]}"
+  for run in graph eager; do
+    flag=""; [ "$run" = eager ] && flag=--no-cuda-graphs
+    step 120 "loop profile $run" python3 -m bench.profile_loop --top 25 --json "$out/loop_$run.json" -- \
+      infer "$scene" --out "$root/prof_$run" "${INFER[@]}" $flag
+    sed -n "/^=== loop profile $run/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+  done
+  small a "$PYTHONPATH"
+  step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
+    --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
+  sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
