@@ -70,10 +70,11 @@
 # infer` end to end with --warmup-scale alternating and the tree of 88d0a3e ("o": OVERLAY, made
 # with `bash bench/make_overlay.sh 88d0a3e runs/old_overlay12`), the outputs of scale 0 and 4
 # compared bit for bit.
-# PART=13 [RUNS="t1 si1 io4 t2 si2"] [SPY=native|none] bash bench/gpu_round.sh SCENE (thirty-second
+# PART=13 [RUNS="t1 w1 t2 w2 t3 w3 si1"] [SPY=native|none] bash bench/gpu_round.sh SCENE (thirty-second
 # session): `aramvs infer` Warp bf16 1280 end to end under bench/loop_timers.py (timers around the
-# main thread's calls, per phase): "t" the defaults, "si" a 0.5 ms thread switch interval, "io4"
-# four I/O threads; then py-spy with native frames over the defaults.
+# main thread's calls, per phase): "t" the defaults, "w" with the background warm-up
+# (--warmup-scale 4), "si" a 0.5 ms thread switch interval, "ioN" N I/O threads; the maps of t1
+# and w1 compared; then py-spy with native frames over the defaults.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 13}
@@ -361,17 +362,19 @@ elif [ "$PART" = 13 ]; then
   scene=${1:?PART=13 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  for run in ${RUNS:-t1 si1 io4 t2 si2}; do
-    timers=(--json "$out/timers_$run.json")
+  for run in ${RUNS:-t1 w1 t2 w2 t3 w3 si1}; do
+    timers=()
+    [ "$run" = t1 ] || [ "$run" = w1 ] && timers=(--json "$out/timers_$run.json")
     extra=()
     [ "${run#si}" != "$run" ] && timers+=(--switch-interval 0.0005)
     [ "${run#io}" != "$run" ] && extra=(--io-threads "${run#io}")
+    [ "${run#w}" != "$run" ] && extra=(--warmup-scale 4)
     e2e "$run" "$run" "$root/$run" python3 -m bench.loop_timers "${timers[@]}" -- infer "$scene" --out "$root/$run" \
       "${INFER[@]}" "${extra[@]}"
     # the warm views' calls taking at least 0.3 ms a view
     sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| warm \|' | awk -F'|' '$8+0 >= 0.3' >> "$sum"
   done
-  agreement "$root/compile" "$root/t1"
+  [ -d "$root/t1" ] && [ -d "$root/w1" ] && agreement "$root/t1" "$root/w1"
   spy=${PYSPY:-/tmp/py-spy}
   if [ -x "$spy" ] && [ "${SPY:-native}" != none ]; then
     step 150 "py-spy native" "$spy" record --format raw --rate 100 --threads --idle --native -o /tmp/pyspy_native.txt -- \

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     p.add_argument("--feature-cache-mib", type=int, default=1024, help="as `aramvs infer --feature-cache-mib` (0: off)")
     p.add_argument("--warmup-scale", type=int, default=0,
-                   help="before the views: the warm-up pass of `aramvs infer --warmup-scale N` (stand-in "
+                   help="after loading the model: the warm-up pass of `aramvs infer --warmup-scale N` (stand-in "
                         "inputs at 1/N of the size; 0: none), to see how much of the first view's one-time "
                         "cost a small pass of other shapes takes away")
     p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
@@ -103,6 +103,15 @@ def main(argv=None) -> int:
     step("scene opened")
     model, _ = load_model("bundled", args.backend, args.planes)
     step("bundled model loaded")
+    if args.warmup_scale:  # what `aramvs infer --warmup-scale` runs on its thread, here alone
+        from aramvs.pipeline._infer_warmup import BackgroundWarmup, warmup_size
+
+        hw = warmup_size(args.max_size, args.warmup_scale, getattr(model, "size_multiple", 64))
+        warm = BackgroundWarmup(model, dev, args.amp, args.num_src + 1, hw).start()
+        warm.join()
+        if warm.error is not None:
+            print(f"warm-up pass failed: {warm.error} (left for the first view)", file=sys.stderr)
+        step(f"warm-up pass at {hw[1]}x{hw[0]} (the model moved with it)")
     model = model.to(dev).eval()
     if cuda:
         torch.cuda.synchronize(dev)
@@ -110,15 +119,6 @@ def main(argv=None) -> int:
     todo = list(range(min(args.views, len(ds))))
     features = _feature_cache(model, ds, todo, cfg, dev)
     prof_text = None
-    if args.warmup_scale:  # what `aramvs infer --warmup-scale` runs
-        from aramvs.pipeline._infer_warmup import small_pass
-
-        if small_pass(model, ds, todo[0], args.warmup_scale, args.amp, dev) is None:
-            print("warm-up pass failed (its error is left for the first view)", file=sys.stderr)
-        if cuda:
-            torch.cuda.synchronize(dev)
-        h, w = ds.stand_in(todo[0], args.warmup_scale)["images"].shape[-2:]
-        step(f"warm-up pass at {w}x{h}")
     split = []  # per view: the host's time queueing the pass, the device's time of it (ms)
     for step_i, i in enumerate(todo):
         item = load_item(ds, i, pin=cuda)

@@ -46,8 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "device, so each image's features are computed about once; 0: every reference computes its "
                         "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
     p.add_argument("--warmup-scale", type=int, default=0, metavar="N",
-                   help="network, CUDA: before the first view, one pass on stand-in inputs at 1/N of the size while "
-                        "the first images are read (the first use's shape-independent costs; 0: none)")
+                   help="network, CUDA: from the start, one pass on stand-in inputs at 1/N of --max-size on a "
+                        "background thread while Warp loads and the scene is opened and read (the first use's "
+                        "shape-independent costs; 0: none)")
     p.add_argument("--no-cuda-graphs", action="store_true",
                    help="network on CUDA: queue every view's kernels one by one instead of replaying the pass "
                         "from a CUDA graph captured at the second view (the default; same depth maps)")
@@ -121,11 +122,11 @@ def timing_line(t: dict) -> str:
     "network" is the host's time in the network (queueing it, then waiting for the device);
     on CUDA the device's own time of the views (``network_device``) overlaps the rest and is
     printed beside it."""
-    warm = t.get("warmup")
-    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"] - (warm or 0.0)
+    other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
-        split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
+        warm = f", waiting for the warm-up {t['warmup']:.2f} s" if "warmup" in t else ""
+        split = f" (scene and folder {t['setup_scene']:.2f} s{warm}, model to the device {t['setup_model']:.2f} s)"
     feats = ""
     if "features_computed" in t:
         n = t["features_computed"] + t["features_reused"]
@@ -135,8 +136,7 @@ def timing_line(t: dict) -> str:
     dev = ""
     if t.get("device_wait", 0) > 0 or "graph_replays" in t:  # CUDA
         dev = f" (waiting for the device {t['device_wait']:.2f} s; the device's time {t['network_device']:.2f} s)"
-    warmed = f", small warm-up pass {warm:.2f} s" if warm is not None else ""
-    return (f"  of which: setup {t['setup']:.2f} s{split}{warmed}, waiting for reads {t['read_wait']:.2f} s, network "
+    return (f"  of which: setup {t['setup']:.2f} s{split}, waiting for reads {t['read_wait']:.2f} s, network "
             f"{t['network']:.2f} s{dev}, waiting for writes {t['write_wait']:.2f} s, last writes {t['drain']:.2f} s, "
             f"copies and checks {max(other, 0.0):.2f} s{feats}")
 

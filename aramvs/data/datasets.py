@@ -150,30 +150,6 @@ class SceneDataset(Dataset):
         them early)."""
         return [v.image for v in self._views(index)[3]]
 
-    def stand_in(self, index: int, scale: int = 1) -> dict:
-        """Network inputs with the geometry of item ``index`` and no image read: ``images``
-        zeros [V+1, 3, h, w], ``intrinsics`` (scaled to h x w), ``extrinsics`` and
-        ``depth_range`` as the item's. ``scale`` > 1 shrinks the item's size to about
-        1/``scale``, rounded to the plan's multiple (to warm a network up on a small pass
-        while the real images are read)."""
-        if not isinstance(scale, int) or scale < 1:
-            raise ConfigError(f"stand_in: scale must be an integer >= 1, got {scale!r}")
-        k, _, _, views = self._views(index)
-        plan = self.plans[k]
-        H, W = plan.out_hw
-        m = max(1, self.plan_kw.get("multiple", 1))
-        h, w = (max(m, round(n / scale / m) * m) for n in (H, W))
-        K = np.stack([plan.intrinsics(v.camera.K) for v in views])
-        K[:, 0] *= w / W
-        K[:, 1] *= h / H
-        cam = views[0].camera
-        return {
-            "images": torch.zeros(len(views), 3, h, w),
-            "intrinsics": torch.from_numpy(K.astype(np.float32)),
-            "extrinsics": torch.from_numpy(np.stack([v.camera.E for v in views]).astype(np.float32)),
-            "depth_range": torch.tensor((cam.depth_min, cam.depth_max), dtype=torch.float32),
-        }
-
     def __getitem__(self, index: int) -> dict:
         k, ref, scene, views = self._views(index)
         depth = mask = None

@@ -84,9 +84,10 @@ class InferConfig:
             second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
             launch a view instead of hundreds of kernels. Used for the network without the
             feature cache and without ``on_view``; the maps are the same numbers.
-        warmup_scale: on CUDA, before the first view, run the network once on stand-in
-            inputs (zero images, the first item's cameras) at about 1/``warmup_scale`` of
-            the size, in the loop's thread while the first item is read
+        warmup_scale: on CUDA, from the start of the run, move the network to the device
+            and run it once on stand-in inputs (zero images, a synthetic rig) at about
+            1/``warmup_scale`` of ``max_size``, with the torch kernels, on a background
+            thread while Warp loads, the scene opens and the first images are read
             (:mod:`aramvs.pipeline._infer_warmup`): the first use's one-time costs that do
             not depend on the shapes. 0: none. Its outputs are dropped; the maps are the
             same numbers.
@@ -189,8 +190,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             waiting for their maps, of it ``device_wait`` the waiting), ``network_device``
             (the sum of the views' network seconds; on CUDA the device's time, which
             overlaps the host's other work), ``write_wait`` (blocked on the writers'
-            full queue; the writing itself without I/O threads), ``warmup`` (the small pass
-            of ``config.warmup_scale``, when it ran), ``drain`` (the writes left
+            full queue; the writing itself without I/O threads), ``warmup`` (waiting for the
+            warm-up pass of ``config.warmup_scale``, when it ran), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the host's checks
             and bookkeeping between. With the feature cache also the counts
             ``features_computed`` and ``features_reused`` (views).
@@ -214,30 +215,40 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     _check_method(model, config)
     # Warp's import and kernel loading overlap with opening the scene and the first reads
     load_kernels_async(getattr(model, "backend", "torch"), device)
-    ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
-    scene = ds.scenes[0]
-    _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
-    indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
-    records: dict[int, dict] = {}
-    todo = []
-    for i in indices:
-        vid = ds.items[i][1]
-        if _outputs_exist(out, vid):
-            records[i] = {"view": vid, "status": "skipped"}
-        else:
-            todo.append(i)
-    pin = device.type == "cuda"
-    ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
-    threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
-    readers = min(threads, MAX_READERS)
-    ds.image_reader.start_decoders(readers)
-    # the first reads start before the model goes to the device (on CUDA with the context's
-    # start), so the two overlap; the reading threads' camera check uses no parameter
-    reader = start_reader(ds, todo, pin, readers, model)
-    reader.start()
+    # and so does the warm-up (the model is not used until it is joined)
+    warmup = _start_warmup(model, config, device)
+    try:
+        ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
+        scene = ds.scenes[0]
+        _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
+        indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
+        records: dict[int, dict] = {}
+        todo = []
+        for i in indices:
+            vid = ds.items[i][1]
+            if _outputs_exist(out, vid):
+                records[i] = {"view": vid, "status": "skipped"}
+            else:
+                todo.append(i)
+        pin = device.type == "cuda"
+        ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
+        threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
+        readers = min(threads, MAX_READERS)
+        ds.image_reader.start_decoders(readers)
+        # the first reads start before the model goes to the device (on CUDA with the context's
+        # start), so the two overlap; the reading threads' camera check uses no parameter
+        reader = start_reader(ds, todo, pin, readers, model)
+        reader.start()
+    except BaseException:
+        if warmup is not None:
+            warmup.join()  # the model is the caller's again
+        raise
     t_model = time.perf_counter()
     clock["setup_scene"] = t_model - t_start
     try:
+        if warmup is not None:
+            clock["warmup"] = warmup.join()
+            t_model = time.perf_counter()
         model = model.to(device).eval()  # on CUDA the first use of the device: its context starts here
     except BaseException:
         reader.close()
@@ -253,12 +264,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     graphed = _graphed(model, config, device, features, on_view)
     guard = MemoryGuard(model, device, config.memory_fraction)
     clock["setup"] = time.perf_counter() - t_start
-    if _warmup_wanted(model, config, device, todo):
-        from aramvs.pipeline._infer_warmup import small_pass
-
-        t_warm = time.perf_counter()
-        small_pass(model, ds, todo[0], config.warmup_scale, config.amp, device)
-        clock["warmup"] = time.perf_counter() - t_warm
     lag = _views_in_flight(device)
     pending: list[tuple] = []  # the views launched and not yet finished (at most ``lag``)
 
@@ -357,10 +362,23 @@ def _graphed(model, config: InferConfig, device: torch.device, features, on_view
     return GraphedNetwork(model, config.amp, device)
 
 
-def _warmup_wanted(model, config: InferConfig, device: torch.device, todo: list[int]) -> bool:
+def _warmup_wanted(model, config: InferConfig, device: torch.device) -> bool:
     """Whether the run starts with the small warm-up pass (``config.warmup_scale``): on CUDA,
-    for the network (not the plane sweep), with views to do."""
-    return bool(config.warmup_scale and todo and device.type == "cuda" and hasattr(model, "check_camera_values"))
+    for the network (not the plane sweep)."""
+    return bool(config.warmup_scale and device.type == "cuda" and hasattr(model, "check_camera_values")
+                and hasattr(model, "backend"))
+
+
+def _start_warmup(model, config: InferConfig, device: torch.device):
+    """The started :class:`~aramvs.pipeline._infer_warmup.BackgroundWarmup` where it is
+    wanted (:func:`_warmup_wanted`), else None."""
+    if not _warmup_wanted(model, config, device):
+        return None
+    from aramvs.pipeline._infer_warmup import BackgroundWarmup, warmup_size
+
+    multiple = getattr(model, "size_multiple", 64)
+    hw = warmup_size(config.max_size, config.warmup_scale, multiple)
+    return BackgroundWarmup(model, device, config.amp, config.num_src + 1, hw).start()
 
 
 def _views_in_flight(device: torch.device) -> int:
