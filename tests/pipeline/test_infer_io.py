@@ -420,6 +420,16 @@ class TestInferIOThreads:
 
         line = timing_line(t)
         assert "network" in line and "last writes" in line and "model to the device" in line
+        assert "warm-up" not in line
+
+    def test_timing_line_with_the_warm_up(self):
+        from aramvs.cli.infer import timing_line
+
+        t = dict(total=6.0, setup=2.0, setup_scene=1.0, setup_model=0.1, warmup=0.9, read_wait=0.1, network=3.0,
+                 write_wait=0.1, drain=0.1)
+        line = timing_line(t)
+        # the wait is part of the setup, not subtracted twice from the rest
+        assert "waiting for the warm-up 0.90 s" in line and "copies and checks 0.70 s" in line
 
     def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
                                                                        capsys):
