@@ -64,20 +64,15 @@
 # here with `bash bench/make_overlay.sh 0f35136 runs/old_overlay11` and carry it), a 0.5 ms thread
 # switch interval and torch's cuDNN v7 convolution API as variants, alternating; the outputs
 # compared (agreement and bit equality), then py-spy over every thread again.
-# PART=12 [SCALES="0 4 2"] [REPS=2] [E2E="0 4 o 2 0 4 o 2"] [OVERLAY=runs/old_overlay12] bash bench/gpu_round.sh SCENE
-# (thirty-first session): the first view's one-time cost after a small warm-up pass:
-# bench/startup_profile.py in fresh processes, warm-up scale alternating (0: none), then `aramvs
-# infer` end to end with --warmup-scale alternating and the tree of 88d0a3e ("o": OVERLAY, made
-# with `bash bench/make_overlay.sh 88d0a3e runs/old_overlay12`), the outputs of scale 0 and 4
-# compared bit for bit.
-# PART=13 [RUNS="t1 w1 t2 w2 t3 w3 si1"] [SPY=native|none] bash bench/gpu_round.sh SCENE (thirty-second
-# session): `aramvs infer` Warp bf16 1280 end to end under bench/loop_timers.py (timers around the
-# main thread's calls, per phase): "t" the defaults, "w" with the background warm-up
-# (--warmup-scale 4), "si" a 0.5 ms thread switch interval, "ioN" N I/O threads; the maps of t1
-# and w1 compared; then py-spy with native frames over the defaults.
+# PART=13 [RUNS="t1 n1 t2 n2 t3 n3 si1"] bash bench/gpu_round.sh SCENE (thirty-second session):
+# `aramvs infer` Warp bf16 1280 end to end under bench/loop_timers.py (timers around the main
+# thread's calls and the garbage collector's passes, per phase): "t" the defaults, "n" without
+# the run's gc.freeze (--no-gc-freeze), "si" a 0.5 ms thread switch interval, "ioN" N I/O
+# threads, alternating; the maps of t1 and n1 compared. (PART=12, the warm-up passes, was
+# removed with the --warmup-scale flag: bench/RESULTS.md.)
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 13}
+NAME=round${PART:?PART=1 to 11 or 13}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -333,48 +328,24 @@ runpy.run_module("aramvs.cli.main", run_name="__main__", alter_sys=True)' 0.0005
       [ -s "/tmp/pyspy_$mode.txt" ] && xz -6 -c "/tmp/pyspy_$mode.txt" > "$out/pyspy_$mode.txt.xz"
     done
   fi
-elif [ "$PART" = 12 ]; then
-  scene=${1:?PART=12 needs the scene}
-  root=$(mktemp -d /tmp/e2e.XXXXXX)
-  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  for rep in $(seq "${REPS:-2}"); do
-    for sc in ${SCALES:-0 4 2}; do
-      step 90 "startup s$sc r$rep" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
-        --views 3 --feature-cache-mib 0 --warmup-scale "$sc" --json "$out/startup_s${sc}_r$rep.json"
-      echo "startup scale $sc rep $rep: $(sed -n "/^=== startup s$sc r$rep:/,\$p" "$log" | grep -E '^\| (warm-up pass|view [0-9]+: network|view [0-9]+: read)' | sed 's/ (- features so far)//' | tr '\n' ' ')" >> "$sum"
-    done
-  done
-  ov=${OVERLAY:-runs/old_overlay12}
-  rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
-  n=0
-  for sc in ${E2E:-0 4 o 2 0 4 o 2}; do
-    n=$((n + 1))
-    if [ "$sc" = o ]; then  # the tree before this session (OVERLAY), no warm-up flag
-      PYTHONPATH=/tmp/site:/tmp/old e2e "old_$n" "old tree ($n)" "$root/old_$n" python3 -m aramvs.cli.main infer \
-        "$scene" --out "$root/old_$n" "${INFER[@]}"
-      continue
-    fi
-    e2e "w${sc}_$n" "warm-up scale $sc ($n)" "$root/w${sc}_$n" python3 -m aramvs.cli.main infer "$scene" \
-      --out "$root/w${sc}_$n" "${INFER[@]}" --warmup-scale "$sc"
-  done
-  agreement "$(ls -d "$root"/w0_* | head -1)" "$(ls -d "$root"/w4_* | head -1)"
 elif [ "$PART" = 13 ]; then
   scene=${1:?PART=13 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  for run in ${RUNS:-t1 w1 t2 w2 t3 w3 si1}; do
+  for run in ${RUNS:-t1 n1 t2 n2 t3 n3 si1}; do
     timers=()
-    [ "$run" = t1 ] || [ "$run" = w1 ] && timers=(--json "$out/timers_$run.json")
+    [ "$run" = t1 ] || [ "$run" = n1 ] && timers=(--json "$out/timers_$run.json")
     extra=()
     [ "${run#si}" != "$run" ] && timers+=(--switch-interval 0.0005)
+    [ "${run#n}" != "$run" ] && timers+=(--no-gc-freeze)
     [ "${run#io}" != "$run" ] && extra=(--io-threads "${run#io}")
-    [ "${run#w}" != "$run" ] && extra=(--warmup-scale 4)
     e2e "$run" "$run" "$root/$run" python3 -m bench.loop_timers "${timers[@]}" -- infer "$scene" --out "$root/$run" \
       "${INFER[@]}" "${extra[@]}"
-    # the warm views' calls taking at least 0.3 ms a view
+    # the warm views' calls taking at least 0.3 ms a view; the collector's passes in every phase
     sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| warm \|' | awk -F'|' '$8+0 >= 0.3' >> "$sum"
+    sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| [a-z0-9 ]+ \| gc collection' >> "$sum"
   done
-  [ -d "$root/t1" ] && [ -d "$root/w1" ] && agreement "$root/t1" "$root/w1"
+  [ -d "$root/t1" ] && [ -d "$root/n1" ] && agreement "$root/t1" "$root/n1"
   spy=${PYSPY:-/tmp/py-spy}
   if [ -x "$spy" ] && [ "${SPY:-native}" != none ]; then
     step 150 "py-spy native" "$spy" record --format raw --rate 100 --threads --idle --native -o /tmp/pyspy_native.txt -- \

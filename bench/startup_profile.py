@@ -41,10 +41,6 @@ def main(argv=None) -> int:
     p.add_argument("--switch-interval", type=float, default=None,
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     p.add_argument("--feature-cache-mib", type=int, default=1024, help="as `aramvs infer --feature-cache-mib` (0: off)")
-    p.add_argument("--warmup-scale", type=int, default=0,
-                   help="after loading the model: the warm-up pass of `aramvs infer --warmup-scale N` (stand-in "
-                        "inputs at 1/N of the size; 0: none), to see how much of the first view's one-time "
-                        "cost a small pass of other shapes takes away")
     p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
     p.add_argument("--sync-debug", action="store_true",
                    help="CUDA: run the last view once more with torch's sync debug mode and list the "
@@ -103,15 +99,6 @@ def main(argv=None) -> int:
     step("scene opened")
     model, _ = load_model("bundled", args.backend, args.planes)
     step("bundled model loaded")
-    if args.warmup_scale:  # what `aramvs infer --warmup-scale` runs on its thread, here alone
-        from aramvs.pipeline._infer_warmup import BackgroundWarmup, warmup_size
-
-        hw = warmup_size(args.max_size, args.warmup_scale, getattr(model, "size_multiple", 64))
-        warm = BackgroundWarmup(model, dev, args.amp, args.num_src + 1, hw).start()
-        warm.join()
-        if warm.error is not None:
-            print(f"warm-up pass failed: {warm.error} (left for the first view)", file=sys.stderr)
-        step(f"warm-up pass at {hw[1]}x{hw[0]} (the model moved with it)")
     model = model.to(dev).eval()
     if cuda:
         torch.cuda.synchronize(dev)

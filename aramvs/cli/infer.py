@@ -45,10 +45,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "
                         "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
-    p.add_argument("--warmup-scale", type=int, default=0, metavar="N",
-                   help="network, CUDA: from the start, one pass on stand-in inputs at 1/N of --max-size on a "
-                        "background thread while Warp loads and the scene is opened and read (the first use's "
-                        "shape-independent costs; 0: none)")
     p.add_argument("--no-cuda-graphs", action="store_true",
                    help="network on CUDA: queue every view's kernels one by one instead of replaying the pass "
                         "from a CUDA graph captured at the second view (the default; same depth maps)")
@@ -125,8 +121,7 @@ def timing_line(t: dict) -> str:
     other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
-        warm = f", waiting for the warm-up {t['warmup']:.2f} s" if "warmup" in t else ""
-        split = f" (scene and folder {t['setup_scene']:.2f} s{warm}, model to the device {t['setup_model']:.2f} s)"
+        split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
     feats = ""
     if "features_computed" in t:
         n = t["features_computed"] + t["features_reused"]
@@ -154,7 +149,7 @@ def run(args) -> int:
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
                       io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib,
-                      cuda_graphs=not args.no_cuda_graphs, warmup_scale=args.warmup_scale)
+                      cuda_graphs=not args.no_cuda_graphs)
     t0 = time.perf_counter()
     timings: dict = {}
     records = infer_scene(args.scene, model, args.out, cfg, device=info.device, rank=info.rank,

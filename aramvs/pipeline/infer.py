@@ -20,6 +20,7 @@ the CPU each image's feature maps are computed once for all the references that 
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import time
@@ -84,13 +85,6 @@ class InferConfig:
             second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
             launch a view instead of hundreds of kernels. Used for the network without the
             feature cache and without ``on_view``; the maps are the same numbers.
-        warmup_scale: on CUDA, from the start of the run, move the network to the device
-            and run it once on stand-in inputs (zero images, a synthetic rig) at about
-            1/``warmup_scale`` of ``max_size``, with the torch kernels, on a background
-            thread while Warp loads, the scene opens and the first images are read
-            (:mod:`aramvs.pipeline._infer_warmup`): the first use's one-time costs that do
-            not depend on the shapes. 0: none. Its outputs are dropped; the maps are the
-            same numbers.
     """
 
     num_src: int = 4
@@ -104,7 +98,6 @@ class InferConfig:
     image_cache_mib: int = 1024
     feature_cache_mib: int | None = None
     cuda_graphs: bool = True
-    warmup_scale: int = 0
 
     def __post_init__(self):
         if self.num_src < 1:
@@ -125,8 +118,6 @@ class InferConfig:
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
         if not isinstance(self.cuda_graphs, bool):
             raise ConfigError(f"infer: cuda_graphs must be True or False, got {self.cuda_graphs!r}")
-        if isinstance(self.warmup_scale, bool) or not isinstance(self.warmup_scale, int) or self.warmup_scale < 0:
-            raise ConfigError(f"infer: warmup_scale must be an integer >= 0, got {self.warmup_scale!r}")
         if not 0 < self.memory_fraction <= 1:
             raise ConfigError(f"infer: memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
@@ -190,8 +181,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             waiting for their maps, of it ``device_wait`` the waiting), ``network_device``
             (the sum of the views' network seconds; on CUDA the device's time, which
             overlaps the host's other work), ``write_wait`` (blocked on the writers'
-            full queue; the writing itself without I/O threads), ``warmup`` (waiting for the
-            warm-up pass of ``config.warmup_scale``, when it ran), ``drain`` (the writes left
+            full queue; the writing itself without I/O threads), ``drain`` (the writes left
             after the last view) and ``total``; the rest of ``total`` is the host's checks
             and bookkeeping between. With the feature cache also the counts
             ``features_computed`` and ``features_reused`` (views).
@@ -207,6 +197,18 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         host's time queueing it: on CUDA the first view's eager pass, the second's capture),
         peak_mb, size.
     """
+    frozen = _freeze_gc()
+    try:
+        return _infer_scene(scene_dir, model, out_dir, config, device=device, rank=rank, world_size=world_size,
+                            progress=progress, model_id=model_id, timings=timings, on_view=on_view)
+    finally:
+        if frozen:
+            gc.unfreeze()
+
+
+def _infer_scene(scene_dir, model, out_dir, config: InferConfig, *, device, rank: int, world_size: int,
+                 progress: bool, model_id: str | None, timings: dict | None, on_view) -> list[dict]:
+    """:func:`infer_scene`'s run, with the garbage collector's long-lived objects frozen."""
     t_start = time.perf_counter()
     clock = {"read_wait": 0.0, "network": 0.0, "network_device": 0.0, "device_wait": 0.0, "write_wait": 0.0,
              "drain": 0.0}
@@ -215,40 +217,30 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     _check_method(model, config)
     # Warp's import and kernel loading overlap with opening the scene and the first reads
     load_kernels_async(getattr(model, "backend", "torch"), device)
-    # and so does the warm-up (the model is not used until it is joined)
-    warmup = _start_warmup(model, config, device)
-    try:
-        ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
-        scene = ds.scenes[0]
-        _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
-        indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
-        records: dict[int, dict] = {}
-        todo = []
-        for i in indices:
-            vid = ds.items[i][1]
-            if _outputs_exist(out, vid):
-                records[i] = {"view": vid, "status": "skipped"}
-            else:
-                todo.append(i)
-        pin = device.type == "cuda"
-        ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
-        threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
-        readers = min(threads, MAX_READERS)
-        ds.image_reader.start_decoders(readers)
-        # the first reads start before the model goes to the device (on CUDA with the context's
-        # start), so the two overlap; the reading threads' camera check uses no parameter
-        reader = start_reader(ds, todo, pin, readers, model)
-        reader.start()
-    except BaseException:
-        if warmup is not None:
-            warmup.join()  # the model is the caller's again
-        raise
+    ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
+    scene = ds.scenes[0]
+    _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
+    indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
+    records: dict[int, dict] = {}
+    todo = []
+    for i in indices:
+        vid = ds.items[i][1]
+        if _outputs_exist(out, vid):
+            records[i] = {"view": vid, "status": "skipped"}
+        else:
+            todo.append(i)
+    pin = device.type == "cuda"
+    ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
+    threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
+    readers = min(threads, MAX_READERS)
+    ds.image_reader.start_decoders(readers)
+    # the first reads start before the model goes to the device (on CUDA with the context's
+    # start), so the two overlap; the reading threads' camera check uses no parameter
+    reader = start_reader(ds, todo, pin, readers, model)
+    reader.start()
     t_model = time.perf_counter()
     clock["setup_scene"] = t_model - t_start
     try:
-        if warmup is not None:
-            clock["warmup"] = warmup.join()
-            t_model = time.perf_counter()
         model = model.to(device).eval()  # on CUDA the first use of the device: its context starts here
     except BaseException:
         reader.close()
@@ -362,23 +354,20 @@ def _graphed(model, config: InferConfig, device: torch.device, features, on_view
     return GraphedNetwork(model, config.amp, device)
 
 
-def _warmup_wanted(model, config: InferConfig, device: torch.device) -> bool:
-    """Whether the run starts with the small warm-up pass (``config.warmup_scale``): on CUDA,
-    for the network (not the plane sweep)."""
-    return bool(config.warmup_scale and device.type == "cuda" and hasattr(model, "check_camera_values")
-                and hasattr(model, "backend"))
+def _freeze_gc() -> bool:
+    """Keep the objects alive now out of the cyclic garbage collector's passes for the run
+    (``gc.freeze``); return whether this call froze them (then the run unfreezes them).
 
-
-def _start_warmup(model, config: InferConfig, device: torch.device):
-    """The started :class:`~aramvs.pipeline._infer_warmup.BackgroundWarmup` where it is
-    wanted (:func:`_warmup_wanted`), else None."""
-    if not _warmup_wanted(model, config, device):
-        return None
-    from aramvs.pipeline._infer_warmup import BackgroundWarmup, warmup_size
-
-    multiple = getattr(model, "size_multiple", 64)
-    hw = warmup_size(config.max_size, config.warmup_scale, multiple)
-    return BackgroundWarmup(model, device, config.amp, config.num_src + 1, hw).start()
+    By then torch and the model have made a few hundred thousand long-lived objects, and
+    every full collection walks them all (135-205 ms on the 2-core CPU), holding the
+    interpreter lock: the loop's thread, the readers, the writers and Warp's import all stand
+    still meanwhile. Frozen, a collection walks only what the run itself made. What was
+    garbage among the frozen objects waits for the first collection after the run. Not when
+    the caller has frozen objects itself or turned the collector off."""
+    if not gc.isenabled() or gc.get_freeze_count():
+        return False
+    gc.freeze()
+    return True
 
 
 def _views_in_flight(device: torch.device) -> int:

@@ -20,13 +20,3 @@ class TestStartupProfile:
         # on the CPU the pass has finished when it returns: the host's time is the device's
         assert all(v["host_queue_ms"] == v["device_ms"] > 0 for v in rec["views"])
         assert rec["sync_points"] is None  # --sync-debug is for CUDA
-
-    def test_warm_up_pass_before_the_views(self, scene, tmp_path, capsys):
-        out = tmp_path / "startup.json"
-        assert main([str(scene), "--device", "cpu", "--amp", "off", "--max-size", "128", "--num-src", "2",
-                     "--views", "1", "--backend", "torch", "--warmup-scale", "2", "--json", str(out)]) == 0
-        whats = [r["what"] for r in json.loads(out.read_text())["rows"]]
-        warm = [i for i, w in enumerate(whats) if w.startswith("warm-up pass at ")]
-        first = [i for i, w in enumerate(whats) if w.startswith("view 0: read")]
-        assert len(warm) == 1 and first and warm[0] < first[0]
-        assert "failed" not in capsys.readouterr().err

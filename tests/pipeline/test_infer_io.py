@@ -420,16 +420,6 @@ class TestInferIOThreads:
 
         line = timing_line(t)
         assert "network" in line and "last writes" in line and "model to the device" in line
-        assert "warm-up" not in line
-
-    def test_timing_line_with_the_warm_up(self):
-        from aramvs.cli.infer import timing_line
-
-        t = dict(total=6.0, setup=2.0, setup_scene=1.0, setup_model=0.1, warmup=0.9, read_wait=0.1, network=3.0,
-                 write_wait=0.1, drain=0.1)
-        line = timing_line(t)
-        # the wait is part of the setup, not subtracted twice from the rest
-        assert "waiting for the warm-up 0.90 s" in line and "copies and checks 0.70 s" in line
 
     def test_a_failed_write_names_the_view_and_keeps_the_others_whole(self, scene, ckpt, tmp_path, monkeypatch,
                                                                        capsys):
@@ -524,3 +514,51 @@ class TestInferIOThreads:
             want = res["depth"][0].numpy()[ys, xs]
             got = read_pfm(tmp_path / "o" / "depth_est" / f"{ds.items[i][1]:08d}.pfm")
             np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+
+
+class TestGcFreeze:
+    """infer_scene keeps the long-lived objects out of the collector's passes while it runs."""
+
+    def _run(self, scene, ckpt, out, on_view=None):
+        from aramvs.checkpoint import build_model, load_checkpoint
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        model = build_model(load_checkpoint(ckpt), backend="torch")
+        return infer_scene(scene, model, out, InferConfig(num_src=2, views=(0,), previews=False, io_threads=0),
+                           progress=False, on_view=on_view)
+
+    def test_frozen_during_the_run_and_unfrozen_after(self, scene, ckpt, tmp_path):
+        import gc
+
+        assert gc.get_freeze_count() == 0
+        seen = []
+        self._run(scene, ckpt, tmp_path / "o", on_view=lambda v, out, window: seen.append(gc.get_freeze_count()))
+        assert len(seen) == 1 and seen[0] > 0
+        assert gc.get_freeze_count() == 0 and gc.isenabled()
+
+    def test_unfrozen_when_the_run_fails(self, ckpt, tmp_path):
+        import gc
+
+        (tmp_path / "empty").mkdir()
+        with pytest.raises(AramvsError):
+            self._run(tmp_path / "empty", ckpt, tmp_path / "o")
+        assert gc.get_freeze_count() == 0
+
+    def test_the_callers_freeze_and_disabled_collector_left_alone(self, scene, ckpt, tmp_path):
+        import gc
+
+        gc.freeze()
+        try:
+            frozen = gc.get_freeze_count()
+            self._run(scene, ckpt, tmp_path / "a")
+            # still the caller's objects (a few freed meanwhile), not unfrozen by the run
+            assert 0.99 * frozen <= gc.get_freeze_count() <= frozen
+        finally:
+            gc.unfreeze()
+        gc.disable()
+        try:
+            seen = []
+            self._run(scene, ckpt, tmp_path / "b", on_view=lambda v, out, window: seen.append(gc.get_freeze_count()))
+            assert seen == [0] and not gc.isenabled()
+        finally:
+            gc.enable()
