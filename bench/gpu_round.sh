@@ -64,12 +64,13 @@
 # here with `bash bench/make_overlay.sh 0f35136 runs/old_overlay11` and carry it), a 0.5 ms thread
 # switch interval and torch's cuDNN v7 convolution API as variants, alternating; the outputs
 # compared (agreement and bit equality), then py-spy over every thread again.
-# PART=13 [RUNS="t1 n1 t2 n2 t3 n3 si1"] bash bench/gpu_round.sh SCENE (thirty-second session):
-# `aramvs infer` Warp bf16 1280 end to end under bench/loop_timers.py (timers around the main
-# thread's calls and the garbage collector's passes, per phase): "t" the defaults, "n" without
-# the run's gc.freeze (--no-gc-freeze), "si" a 0.5 ms thread switch interval, "ioN" N I/O
-# threads, alternating; the maps of t1 and n1 compared. (PART=12, the warm-up passes, was
-# removed with the --warmup-scale flag: bench/RESULTS.md.)
+# PART=13 [RUNS="n1 o1 s1 n2 o2 s2 n3 o3 s3"] [OVERLAY=runs/old_overlay13] bash bench/gpu_round.sh SCENE
+# (thirty-second session): `aramvs infer` Warp bf16 1280 end to end under bench/loop_timers.py
+# (timers around the main thread's calls and the garbage collector's passes, per phase),
+# alternating: "n" this tree, "o" the tree of 13df022 (OVERLAY: `bash bench/make_overlay.sh 13df022
+# runs/old_overlay13`), "s" this tree with a 0.5 ms thread switch interval, "ioN" this tree with N
+# I/O threads; the maps of n1 and o1 compared. (PART=12, the warm-up passes, was removed with the
+# --warmup-scale flag: bench/RESULTS.md.)
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13}
@@ -332,20 +333,25 @@ elif [ "$PART" = 13 ]; then
   scene=${1:?PART=13 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  for run in ${RUNS:-t1 n1 t2 n2 t3 n3 si1}; do
+  ov=${OVERLAY:-runs/old_overlay13}
+  rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
+  for run in ${RUNS:-n1 o1 s1 n2 o2 s2 n3 o3 s3}; do
     timers=()
-    [ "$run" = t1 ] || [ "$run" = n1 ] && timers=(--json "$out/timers_$run.json")
+    [ "$run" = n1 ] || [ "$run" = o1 ] && timers=(--json "$out/timers_$run.json")
     extra=()
-    [ "${run#si}" != "$run" ] && timers+=(--switch-interval 0.0005)
-    [ "${run#n}" != "$run" ] && timers+=(--no-gc-freeze)
+    pp=$PYTHONPATH
+    [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old
+    [ "${run#s}" != "$run" ] && timers+=(--switch-interval 0.0005)
     [ "${run#io}" != "$run" ] && extra=(--io-threads "${run#io}")
+    PYTHONPATH=$pp \
     e2e "$run" "$run" "$root/$run" python3 -m bench.loop_timers "${timers[@]}" -- infer "$scene" --out "$root/$run" \
       "${INFER[@]}" "${extra[@]}"
     # the warm views' calls taking at least 0.3 ms a view; the collector's passes in every phase
     sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| warm \|' | awk -F'|' '$8+0 >= 0.3' >> "$sum"
     sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| [a-z0-9 ]+ \| gc collection' >> "$sum"
+    sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| setup \| (open_scene|Module.to|_prepare_output|Prefetcher.start) \|' >> "$sum"
   done
-  [ -d "$root/t1" ] && [ -d "$root/n1" ] && agreement "$root/t1" "$root/n1"
+  [ -d "$root/n1" ] && [ -d "$root/o1" ] && agreement "$root/o1" "$root/n1"
   spy=${PYSPY:-/tmp/py-spy}
   if [ -x "$spy" ] && [ "${SPY:-native}" != none ]; then
     step 150 "py-spy native" "$spy" record --format raw --rate 100 --threads --idle --native -o /tmp/pyspy_native.txt -- \

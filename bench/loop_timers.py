@@ -12,10 +12,9 @@ launch) in timers that count only the main thread, runs the command in-process, 
 per phase (the set-up, the first view, the captured second view, the warm views after), each
 call's count and time. A wrapped call's time includes waiting for the interpreter lock on its
 way back from C. The garbage collector's passes are timed too, whichever thread ran them (a
-pass holds the lock: every thread waits); ``--no-gc-freeze`` runs the loop without its
-``gc.freeze`` to compare.
+pass holds the lock: every thread waits).
 
-  python -m bench.loop_timers [--json F] [--switch-interval S] [--no-gc-freeze] -- infer SCENE --out DIR [infer options]
+  python -m bench.loop_timers [--json F] [--switch-interval S] -- infer SCENE --out DIR [infer options]
 """
 from __future__ import annotations
 
@@ -161,8 +160,6 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="also write the rows here")
     p.add_argument("--switch-interval", type=float, default=None,
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
-    p.add_argument("--no-gc-freeze", action="store_true",
-                   help="run the loop without its gc.freeze (aramvs.pipeline.infer._freeze_gc), to compare")
     args = p.parse_args(argv[:cut])
     command = argv[cut + 1:]
     if not command or command[0] != "infer":
@@ -170,11 +167,6 @@ def main(argv=None) -> int:
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
     install()
-    if args.no_gc_freeze:
-        from aramvs.pipeline import infer
-
-        _originals.append((infer, "_freeze_gc", infer._freeze_gc, True))
-        infer._freeze_gc = lambda: False
     try:
         from aramvs.cli.main import main as cli
 
@@ -186,7 +178,6 @@ def main(argv=None) -> int:
         uninstall()
     if args.json:
         Path(args.json).write_text(json.dumps({"command": command, "exit": rc, "switch_interval": args.switch_interval,
-                                               "gc_freeze": not args.no_gc_freeze,
                                                "whole_s": round(total, 3), "rows": rows}, indent=1))
     return rc
 

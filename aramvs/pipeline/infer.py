@@ -20,7 +20,6 @@ the CPU each image's feature maps are computed once for all the references that 
 """
 from __future__ import annotations
 
-import gc
 import json
 import os
 import time
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
-from aramvs.ops.startup import load_kernels_async
+from aramvs.ops.startup import load_kernels_async, start_context_async
 from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import Writer
@@ -197,27 +196,21 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         host's time queueing it: on CUDA the first view's eager pass, the second's capture),
         peak_mb, size.
     """
-    frozen = _freeze_gc()
-    try:
-        return _infer_scene(scene_dir, model, out_dir, config, device=device, rank=rank, world_size=world_size,
-                            progress=progress, model_id=model_id, timings=timings, on_view=on_view)
-    finally:
-        if frozen:
-            gc.unfreeze()
-
-
-def _infer_scene(scene_dir, model, out_dir, config: InferConfig, *, device, rank: int, world_size: int,
-                 progress: bool, model_id: str | None, timings: dict | None, on_view) -> list[dict]:
-    """:func:`infer_scene`'s run, with the garbage collector's long-lived objects frozen."""
     t_start = time.perf_counter()
     clock = {"read_wait": 0.0, "network": 0.0, "network_device": 0.0, "device_wait": 0.0, "write_wait": 0.0,
              "drain": 0.0}
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
-    # Warp's import and kernel loading overlap with opening the scene and the first reads
-    load_kernels_async(getattr(model, "backend", "torch"), device)
+    # the device's context starts on a thread of its own (native code: the interpreter lock
+    # is free) while the scene is opened, which the readers' page-locked buffers and the
+    # model's move then find ready
+    start_context_async(device)
     ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
+    # Warp's import and kernel loading overlap with the rest of the set-up and the first
+    # reads; not with opening the scene, whose header reads (I/O on eight threads) each waited
+    # for the import's Python to let go of the lock (0.8 s against 0.1 s alone on the H200)
+    load_kernels_async(getattr(model, "backend", "torch"), device)
     scene = ds.scenes[0]
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
     indices = _shard_views(ds, config.views, scene_dir, rank, world_size)
@@ -352,22 +345,6 @@ def _graphed(model, config: InferConfig, device: torch.device, features, on_view
     from aramvs.pipeline._infer_graph import GraphedNetwork
 
     return GraphedNetwork(model, config.amp, device)
-
-
-def _freeze_gc() -> bool:
-    """Keep the objects alive now out of the cyclic garbage collector's passes for the run
-    (``gc.freeze``); return whether this call froze them (then the run unfreezes them).
-
-    By then torch and the model have made a few hundred thousand long-lived objects, and
-    every full collection walks them all (135-205 ms on the 2-core CPU), holding the
-    interpreter lock: the loop's thread, the readers, the writers and Warp's import all stand
-    still meanwhile. Frozen, a collection walks only what the run itself made. What was
-    garbage among the frozen objects waits for the first collection after the run. Not when
-    the caller has frozen objects itself or turned the collector off."""
-    if not gc.isenabled() or gc.get_freeze_count():
-        return False
-    gc.freeze()
-    return True
 
 
 def _views_in_flight(device: torch.device) -> int:
