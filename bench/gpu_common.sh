@@ -4,7 +4,9 @@
 # $sum ($out/NAME_summary.txt, emptied), writes the card, driver, torch and warp versions to
 # the summary, and defines `step LIMIT NAME CMD...`: CMD under `timeout LIMIT`, its output to
 # the log, its exit status and wall time to the summary.
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+# PYTHONSAFEPATH: `python3 -m` would put the working directory (this tree) first on sys.path,
+# ahead of PYTHONPATH, so that a run given an older tree's PYTHONPATH (an OVERLAY) ran this one
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 PYTHONSAFEPATH=1
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 log=$out/$NAME.log
