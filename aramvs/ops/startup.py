@@ -1,4 +1,4 @@
-"""Loading inference's Warp kernels and starting the CUDA context ahead of the first view, on background threads.
+"""Loading inference's Warp kernels ahead of the first view, on a background thread.
 
 The first Warp op of a process imports and initialises Warp and loads its kernel modules
 (on the 2-core CPU about 0.5 s of the first view's network time; bench/RESULTS.md). Started
@@ -70,31 +70,4 @@ def _load(name: str) -> None:
         for kernel in kernels:
             _launch.preload(kernel, name)
     except Exception:  # noqa: BLE001 - a head start only; the first real op reports errors
-        return
-
-
-def start_context_async(device: torch.device | str) -> threading.Thread | None:
-    """Start the CUDA context of ``device`` on a background thread; return the thread (join
-    it to wait), or None off CUDA or where torch sees no CUDA device.
-
-    Creating the context takes 0.4-0.6 s on the GPU machines (bench/RESULTS.md), in the
-    driver with the interpreter lock let go, so the caller's thread goes on meanwhile. The
-    caller's own first use of the device (a page-locked buffer, the model's move) waits for the
-    context in progress inside the driver instead of starting a second one. Nothing is raised
-    from the thread: a device that cannot start fails again, with its error, where the caller
-    uses it.
-    """
-    dev = torch.device(device)
-    if dev.type != "cuda" or not torch.cuda.is_available():
-        return None
-    index = dev.index if dev.index is not None else torch.cuda.current_device()
-    t = threading.Thread(target=_start_context, args=(index,), name="aramvs-cuda-context", daemon=True)
-    t.start()
-    return t
-
-
-def _start_context(index: int) -> None:
-    try:
-        torch.empty(1, device=torch.device("cuda", index))
-    except Exception:  # noqa: BLE001 - the caller's first use reports it
         return

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
-from aramvs.ops.startup import load_kernels_async, start_context_async
+from aramvs.ops.startup import load_kernels_async
 from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import Writer
@@ -202,15 +202,12 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     device = torch.device(device)
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
-    # the device's context starts on a thread of its own (native code: the interpreter lock
-    # is free) while the scene is opened, which the readers' page-locked buffers and the
-    # model's move then find ready
-    start_context_async(device)
-    ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
-    # Warp's import and kernel loading overlap with the rest of the set-up and the first
-    # reads; not with opening the scene, whose header reads (I/O on eight threads) each waited
-    # for the import's Python to let go of the lock (0.8 s against 0.1 s alone on the H200)
+    # Warp's import and kernel loading overlap with opening the scene and the first reads.
+    # Its Python and the loading of its library hold the interpreter lock for most of a second
+    # on the GPU machines, which the main thread then waits for wherever it is: started after
+    # the scene was opened, the wait moved to the model's move (bench/RESULTS.md, thirty-second session)
     load_kernels_async(getattr(model, "backend", "torch"), device)
+    ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
     scene = ds.scenes[0]
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
     indices = _shard_views(ds, config.views, scene_dir, rank, world_size)

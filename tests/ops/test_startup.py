@@ -1,4 +1,4 @@
-"""aramvs.ops.startup: inference's Warp modules loaded and the CUDA context started on background threads."""
+"""aramvs.ops.startup: inference's Warp modules loaded on a background thread."""
 from __future__ import annotations
 
 import subprocess
@@ -12,8 +12,7 @@ import torch
 from aramvs.errors import ConfigError
 from aramvs.kernels import _launch
 from aramvs.ops import homography_warp_variance
-from aramvs.ops import startup
-from aramvs.ops.startup import load_kernels_async, start_context_async
+from aramvs.ops.startup import load_kernels_async
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -60,26 +59,3 @@ class TestLoadKernelsAsync:
         expected = homography_warp_variance(ref, src, proj, proj.unsqueeze(1).expand(1, 2, 4, 4).contiguous(), depth,
                                             backend="torch")
         torch.testing.assert_close(out, expected)
-
-
-class TestStartContextAsync:
-    def test_nothing_off_cuda(self):
-        assert start_context_async("cpu") is None
-
-    def test_nothing_where_torch_sees_no_cuda(self, monkeypatch):
-        monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-        assert start_context_async("cuda:0") is None
-
-    def test_the_thread_touches_the_named_device_and_keeps_errors(self, monkeypatch):
-        seen = []
-
-        def fake_empty(*shape, device=None):
-            seen.append(device)
-            raise RuntimeError("no context")  # kept from the caller: its own first use reports it
-
-        monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
-        monkeypatch.setattr(startup.torch, "empty", fake_empty)
-        t = start_context_async("cuda:3")
-        t.join(timeout=30)
-        assert not t.is_alive() and t.daemon and t.name == "aramvs-cuda-context"
-        assert seen == [torch.device("cuda", 3)]
