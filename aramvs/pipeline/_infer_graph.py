@@ -6,15 +6,18 @@ interpreter with it: end to end the device then waits on the host. Every view of
 has the same shapes, so :class:`GraphedNetwork` records the pass once in a CUDA graph and
 replays it for the later views: one launch a view, whatever the host is doing.
 
-Per input shape, on a stream of its own:
+Per input shape:
 
-1. the first view runs eagerly (this loads the kernels, cuDNN's plans and the cost volume's
-   source textures for the stream);
-2. the second view's pass is captured from static input buffers (nothing runs while
+1. the first view runs eagerly, on a stream of the runner's own (this loads the kernels,
+   cuDNN's plans and the cost volume's source textures for the stream);
+2. the second view's pass is captured there from static input buffers (nothing runs while
    capturing), then replayed;
-3. every later view is copied into the static buffers and replayed. The outputs are the
-   graph's static tensors: read them (copy them to the host) before the next call, which
-   overwrites them (the copies queued on the same stream come first).
+3. every later view is copied into the static buffers and replayed on the caller's stream (a
+   graph launches into any stream: four copies and one launch, with no second stream to join;
+   bench/RESULTS.md, thirty-second session: each torch call on the loop's thread waits for the
+   interpreter lock on its way back). The outputs are the graph's static tensors: read them
+   (copy them to the host) before the next call, which overwrites them (the copies queued on
+   the same stream come first).
 
 The replayed kernels are the eager ones, so the maps are the same numbers. Whatever the
 capture cannot hold (an operation that waits for the device, say) makes the capture fail;
@@ -26,6 +29,7 @@ from contextlib import nullcontext
 
 import torch
 
+#: the network's inputs, in its argument order (the dataset item's keys)
 INPUTS = ("images", "intrinsics", "extrinsics", "depth_range")
 # graphs kept (input shapes): a scene has one; more shapes run eagerly
 MAX_GRAPHS = 2
@@ -120,17 +124,12 @@ class GraphedNetwork:
         return out
 
     def _replay(self, state: _Captured, inputs: dict[str, torch.Tensor]) -> dict:
-        """Copy the inputs into the graph's and replay it, on the graph's stream after the
-        caller's work so far; the caller's stream then waits for it."""
-        current = torch.cuda.current_stream(self.device)
-        self.stream.wait_stream(current)
-        with torch.cuda.stream(self.stream):
-            for k, t in inputs.items():
-                state.inputs[k].copy_(t, non_blocking=True)
-                if t.device.type == "cuda":
-                    t.record_stream(self.stream)
-            state.graph.replay()
-        current.wait_stream(self.stream)
+        """Copy the inputs into the graph's and replay it, on the caller's stream: after the
+        caller's work so far (the previous replay and the copies of its outputs among it),
+        before whatever the caller queues next."""
+        for k, t in inputs.items():
+            state.inputs[k].copy_(t, non_blocking=True)
+        state.graph.replay()
         self.replays += 1
         self.last_peak_bytes = state.peak_bytes
         return state.outputs

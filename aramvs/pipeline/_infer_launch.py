@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import torch
 
 from aramvs.errors import ResourceError, SceneFormatError
+from aramvs.pipeline._infer_graph import INPUTS
 from aramvs.ops.cost_volume import cached_texture_bytes
 
 
@@ -81,7 +82,9 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         model: the network (or the plane sweep), in eval mode on ``device``.
         item: a dataset item (unbatched: images [V, 3, H, W], page-locked on CUDA). Where
             it holds "camera_error" (:func:`camera_error`, taken by the reading thread),
-            the camera values are not checked again.
+            the camera values are not checked again; where it holds "batched" (the four
+            network inputs with a batch dimension of 1, :func:`aramvs.pipeline._infer_read.load_item`),
+            those are the pass's inputs.
         amp: "bf16" (autocast on CUDA) or "off".
         vid: the reference view (for the out-of-memory message).
         confidence: "final" (the last stage's) or "stage1" (the coarse stage's).
@@ -107,8 +110,9 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         if err is not None:
             raise SceneFormatError(None, f"reference view {vid}: {err}")
         extra["check_values"] = False
-    names = ("images", "intrinsics", "extrinsics", "depth_range")
-    batch = {k: item[k].unsqueeze(0) for k in names}
+    names = INPUTS
+    # batched by the reading thread where it read the item (four calls fewer on this thread)
+    batch = item["batched"] if "batched" in item else {k: item[k].unsqueeze(0) for k in names}
     if graphed is None:  # the graph runner copies the host tensors itself (straight into its graph's inputs)
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
     events = None
@@ -140,7 +144,7 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
     maps = {}
     for k, v in on_device.items():
         maps[k] = torch.empty(v.shape, dtype=torch.float32, pin_memory=True)
-        maps[k].copy_(v.float(), non_blocking=True)
+        maps[k].copy_(v if v.dtype == torch.float32 else v.float(), non_blocking=True)
     events[2].record()
     # the allocator's peak is known on the host as soon as the pass is queued (the graph
     # runner's: a replay allocates nothing, its capture's peak is the pass's)

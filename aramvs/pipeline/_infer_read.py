@@ -15,6 +15,7 @@ import torch
 from aramvs.errors import ConfigError
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher
 from aramvs.pipeline._infer_launch import camera_error
+from aramvs.pipeline._infer_graph import INPUTS
 from aramvs.pipeline._infer_outputs import reference_image
 
 
@@ -53,9 +54,11 @@ def load_item(ds, index: int, pin: bool, model=None) -> dict:
 
     With ``model``, the reading thread also does the view's host work that the loop's thread
     would otherwise do between launches: "camera_error", the check of its camera values
-    (:func:`~aramvs.pipeline._infer_launch.camera_error`), and "reference_image", the
+    (:func:`~aramvs.pipeline._infer_launch.camera_error`), "reference_image", the
     reference image inside the padding as the uint8 [h, w, 3] that ``images/`` gets
-    (:func:`~aramvs.pipeline._infer_outputs.reference_image`).
+    (:func:`~aramvs.pipeline._infer_outputs.reference_image`), and "batched", the network's
+    four inputs as views with a batch dimension of 1 (each torch call the loop's thread makes
+    waits for the interpreter lock on its way back: bench/RESULTS.md, thirty-second session).
     """
     if isinstance(ds.image_reader, ImageCache):
         ds.image_reader.prefetch(ds.image_paths(index))
@@ -66,4 +69,6 @@ def load_item(ds, index: int, pin: bool, model=None) -> dict:
     if pin:  # the images are pinned already where the dataset stacks them so (ds.pin_images)
         item = {k: (v.pin_memory() if isinstance(v, torch.Tensor) and not v.is_pinned() else v)
                 for k, v in item.items()}
+    if model is not None:
+        item["batched"] = {k: item[k].unsqueeze(0) for k in INPUTS}
     return item

@@ -261,8 +261,10 @@ class TestGraphedNetworkFlow:
         assert g.replays == 1 and fake_cuda["captures"] == 1 and g.peak_bytes() == 200
         assert fake_cuda["to_device"] == 8 and g.last_peak_bytes == 200
         fake_cuda["peak"] = 999  # a replay asks the allocator nothing: its capture's peak
+        waits = g.stream.waits
         third = g(*self._inputs(3))  # host inputs straight into the static inputs, replayed: no Python pass
         assert len(calls) == 2 and g.replays == 2 and third is second
+        assert g.stream.waits == waits  # on the caller's stream: no stream joined
         assert fake_cuda["to_device"] == 8 and g.last_peak_bytes == 200
         assert torch.equal(g._shapes[next(iter(g._shapes))].inputs["images"], torch.full((1, 3, 3, 4, 4), 3.0))
         assert first is not second and g.failure is None

@@ -207,6 +207,27 @@ class TestHostChecks:
         launch_view(model, item, torch.device("cpu"), "off", 1).wait()
         assert seen == [False]
 
+    def test_the_reading_threads_batched_inputs_are_the_pass_inputs(self, model_and_item, monkeypatch):
+        """An item with "batched" (load_item's) runs the network on exactly those tensors; one
+        without is batched here. Same maps either way."""
+        from aramvs.pipeline._infer_graph import INPUTS
+
+        model, item = model_and_item
+        real = model.forward
+        seen = []
+
+        def spy(*a, **k):
+            seen.append(a)
+            return real(*a, **k)
+
+        monkeypatch.setattr(model, "forward", spy)
+        batched = {k: item[k].unsqueeze(0) for k in INPUTS}
+        with_b = launch_view(model, {**item, "batched": batched}, torch.device("cpu"), "off", 1)
+        without = launch_view(model, item, torch.device("cpu"), "off", 1)
+        assert all(t is batched[k] for t, k in zip(seen[0], INPUTS))
+        assert [tuple(t.shape) for t in seen[1]] == [tuple(batched[k].shape) for k in INPUTS]
+        torch.testing.assert_close(with_b.maps["depth"], without.maps["depth"], rtol=0, atol=0)
+
     def test_a_graphed_pass_keeps_nothing(self, model_and_item):
         model, item = model_and_item
         with pytest.raises(ValueError, match="graphed"):
@@ -248,8 +269,15 @@ class TestViewArrays:
         model = build_model(load_checkpoint(ckpt), backend="torch").eval()
         ds = open_scene(scene, scene.parent / "unused_out", InferConfig(num_src=2))
         plain, prepared = load_item(ds, 1, pin=False), load_item(ds, 1, pin=False, model=model)
-        assert "reference_image" not in plain and "camera_error" not in plain
+        assert "reference_image" not in plain and "camera_error" not in plain and "batched" not in plain
         assert prepared["camera_error"] is None
+        # the network's inputs batched on the reading thread: views of the item's own tensors
+        from aramvs.pipeline._infer_graph import INPUTS
+
+        assert list(prepared["batched"]) == list(INPUTS)
+        for k in INPUTS:
+            b = prepared["batched"][k]
+            assert b.shape == (1, *prepared[k].shape) and b.data_ptr() == prepared[k].data_ptr()
         np.testing.assert_array_equal(prepared["reference_image"], reference_image(plain, ds.plan(1)))
         H, W = plain["images"].shape[-2:]
         maps = {"depth": torch.rand(H, W), "confidence": torch.rand(H, W)}
