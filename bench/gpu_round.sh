@@ -70,7 +70,9 @@
 # alternating: "n" this tree, "o" the tree of 13df022 (OVERLAY: `bash bench/make_overlay.sh 13df022
 # runs/old_overlay13`), "s" this tree with a 0.5 ms thread switch interval, "ioN" this tree with N
 # I/O threads; the maps of n1 and o1 compared. (PART=12, the warm-up passes, was removed with the
-# --warmup-scale flag: bench/RESULTS.md.)
+# --warmup-scale flag: bench/RESULTS.md.) The next A/B, this session's replay path against the tree
+# before it: `bash bench/make_overlay.sh 3aad855 runs/old_overlay14`, carry it, and
+# `OVERLAY=runs/old_overlay14 RUNS="n1 o1 n2 o2 n3 o3" PART=13 bash bench/gpu_round.sh runs/dtu24_full`.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13}
@@ -335,6 +337,10 @@ elif [ "$PART" = 13 ]; then
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
   ov=${OVERLAY:-runs/old_overlay13}
   rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$ov"/. /tmp/old/
+  # which files each kind of run imports (the overlay's, for "o": PYTHONSAFEPATH, gpu_common.sh)
+  for pp in "$PYTHONPATH" /tmp/site:/tmp/old; do
+    PYTHONPATH=$pp python3 -m bench.loop_timers --which >> "$sum" 2>&1
+  done
   for run in ${RUNS:-n1 o1 s1 n2 o2 s2 n3 o3 s3}; do
     timers=()
     [ "$run" = n1 ] || [ "$run" = o1 ] && timers=(--json "$out/timers_$run.json")

@@ -15,6 +15,7 @@ way back from C. The garbage collector's passes are timed too, whichever thread 
 pass holds the lock: every thread waits).
 
   python -m bench.loop_timers [--json F] [--switch-interval S] -- infer SCENE --out DIR [infer options]
+  python -m bench.loop_timers --which    (the pipeline files this interpreter imports)
 """
 from __future__ import annotations
 
@@ -152,6 +153,11 @@ def report(total_s: float | None) -> list[dict]:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv == ["--which"]:  # the files this interpreter imports (an A/B's trees, bench/gpu_round.sh)
+        from aramvs.pipeline import _infer_graph, infer
+
+        print(f"imports {infer.__file__} and {_infer_graph.__file__}")
+        return 0
     if "--" not in argv:
         print(__doc__, file=sys.stderr)
         return 2

@@ -33,3 +33,10 @@ class TestLoopTimers:
     def test_usage(self, capsys):
         assert loop_timers.main(["--json", "x"]) == 2
         assert "loop_timers" in capsys.readouterr().err
+
+    def test_which_names_the_imported_pipeline(self, capsys):
+        from aramvs.pipeline import _infer_graph, infer
+
+        assert loop_timers.main(["--which"]) == 0
+        out = capsys.readouterr().out
+        assert infer.__file__ in out and _infer_graph.__file__ in out
