@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import torch
 
 from aramvs.errors import ResourceError, SceneFormatError
-from aramvs.pipeline._infer_graph import INPUTS
 from aramvs.ops.cost_volume import cached_texture_bytes
+from aramvs.pipeline._infer_graph import INPUTS
 
 
 @dataclass
@@ -110,9 +110,8 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         if err is not None:
             raise SceneFormatError(None, f"reference view {vid}: {err}")
         extra["check_values"] = False
-    names = INPUTS
     # batched by the reading thread where it read the item (four calls fewer on this thread)
-    batch = item["batched"] if "batched" in item else {k: item[k].unsqueeze(0) for k in names}
+    batch = item["batched"] if "batched" in item else {k: item[k].unsqueeze(0) for k in INPUTS}
     if graphed is None:  # the graph runner copies the host tensors itself (straight into its graph's inputs)
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
     events = None
@@ -123,7 +122,7 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         events[0].record()
     try:
         if graphed is not None:
-            res = graphed(*(batch[k] for k in names))
+            res = graphed(*(batch[k] for k in INPUTS))
         else:
             with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
                                    if amp == "bf16" and cuda else nullcontext()):

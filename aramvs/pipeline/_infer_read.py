@@ -13,9 +13,9 @@ from pathlib import Path
 import torch
 
 from aramvs.errors import ConfigError
+from aramvs.pipeline._infer_graph import INPUTS
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher
 from aramvs.pipeline._infer_launch import camera_error
-from aramvs.pipeline._infer_graph import INPUTS
 from aramvs.pipeline._infer_outputs import reference_image
 
 
