@@ -42,7 +42,7 @@ def _phase() -> str:
     return "setup" if n == 0 else "view 0" if n == 1 else "view 1" if n == 2 else "warm"
 
 
-def _wrap(owner, attr: str, name: str, *, counts_launch: bool = False, static: bool = False) -> None:
+def _wrap(owner, attr: str, name: str, *, counts_launch: bool = False) -> None:
     """Replace ``owner.attr`` by a timer around it that records calls from the main thread."""
     own = not isinstance(owner, type) or attr in owner.__dict__
     fn = owner.__dict__[attr] if isinstance(owner, type) and own else getattr(owner, attr)
@@ -62,14 +62,13 @@ def _wrap(owner, attr: str, name: str, *, counts_launch: bool = False, static: b
         finally:
             _times[(phase, name)].append(time.perf_counter() - t0)
 
-    setattr(owner, attr, staticmethod(timed) if static or isinstance(fn, staticmethod) else timed)
+    setattr(owner, attr, staticmethod(timed) if isinstance(fn, staticmethod) else timed)
 
 
 def install() -> None:
     """Timers on the calls of interest (imported here: torch and the pipeline)."""
     import torch
 
-    from aramvs.ops import startup
     from aramvs.pipeline import _infer_graph, _infer_io, _infer_launch, _infer_memory, infer
 
     _wrap(infer, "launch_view", "launch_view", counts_launch=True)
@@ -77,7 +76,6 @@ def install() -> None:
                  "_feature_cache", "_graphed", "view_arrays", "view_writes", "_progress_bar"):
         if hasattr(infer, attr):
             _wrap(infer, attr, attr)
-    _wrap(startup, "load_kernels_async", "startup.load_kernels_async")
     _wrap(_infer_io.Prefetcher, "start", "Prefetcher.start")
     _wrap(_infer_io.ImageCache, "start_decoders", "ImageCache.start_decoders")
     _wrap(_infer_io.Writer, "submit", "Writer.submit")
@@ -95,7 +93,7 @@ def install() -> None:
     _wrap(torch.cuda.CUDAGraph, "replay", "CUDAGraph.replay")
     _wrap(torch.cuda.Stream, "wait_stream", "Stream.wait_stream")
     _wrap(torch.cuda.Event, "record", "Event.record")
-    _wrap(torch.cuda.Event, "__new__", "Event.__new__", static=True)
+    _wrap(torch.cuda.Event, "__new__", "Event.__new__")
     _wrap(torch.cuda, "stream", "torch.cuda.stream")
     for attr in ("copy_", "float", "unsqueeze", "record_stream", "numpy", "is_pinned"):
         _wrap(torch.Tensor, attr, f"Tensor.{attr}")
@@ -135,10 +133,10 @@ def report(total_s: float | None) -> list[dict]:
     launches = max(_state["launches"] - 2, 0)
     rows = []
     for (phase, name), ts in _times.items():
-        per_view = len(ts) / launches if phase == "warm" and launches else None
+        warm = phase == "warm" and launches > 0
         rows.append({"phase": phase, "call": name, "calls": len(ts), "total_ms": round(1000 * sum(ts), 3),
                      "median_ms": round(1000 * statistics.median(ts), 4), "max_ms": round(1000 * max(ts), 3),
-                     "ms_per_warm_view": round(1000 * sum(ts) / launches, 3) if per_view is not None else None})
+                     "ms_per_warm_view": round(1000 * sum(ts) / launches, 3) if warm else None})
     order = {"setup": 0, "view 0": 1, "view 1": 2, "warm": 3}
     rows.sort(key=lambda r: (order[r["phase"]], -r["total_ms"]))
     print(f"\nmain thread, wrapped calls ({launches} warm views; whole command {total_s:.2f} s)" if total_s
