@@ -69,7 +69,8 @@
 # (timers around the main thread's calls and the garbage collector's passes, per phase),
 # alternating: "n" this tree, "o" the tree of 13df022 (OVERLAY: `bash bench/make_overlay.sh 13df022
 # runs/old_overlay13`), "s" this tree with a 0.5 ms thread switch interval, "ioN" this tree with N
-# I/O threads; the maps of n1 and o1 compared. (PART=12, the warm-up passes, was removed with the
+# I/O threads; the maps of n1 and o1 compared; with OPS=1 then the small ops' and the stage-2 cost
+# volume's backward against torch (the issue's backward targets). (PART=12, the warm-up passes, was removed with the
 # --warmup-scale flag: bench/RESULTS.md.) The next A/B, this session's replay path against the tree
 # before it: `bash bench/make_overlay.sh 3aad855 runs/old_overlay14`, carry it, and
 # `OVERLAY=runs/old_overlay14 RUNS="n1 o1 n2 o2 n3 o3" PART=13 bash bench/gpu_round.sh runs/dtu24_full`.
@@ -358,6 +359,12 @@ elif [ "$PART" = 13 ]; then
     sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^\| setup \| (open_scene|Module.to|_prepare_output|Prefetcher.start) \|' >> "$sum"
   done
   [ -d "$root/n1" ] && [ -d "$root/o1" ] && agreement "$root/o1" "$root/n1"
+  if [ "${OPS:-0}" = 1 ]; then  # the backward targets in the same call: the small ops, the stage-2 cost volume
+    small a "$PYTHONPATH"
+    step 120 "cv stage2 bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu-stage2 \
+      --dtype bfloat16 --channels-last --reps 20 --json "$out/cv_s2_bf16_cl.json"
+    sed -n '/^=== cv stage2 bf16-cl/,$p' "$log" | grep -E '^\| cost_volume' >> "$sum"
+  fi
   spy=${PYSPY:-/tmp/py-spy}
   if [ -x "$spy" ] && [ "${SPY:-native}" != none ]; then
     step 150 "py-spy native" "$spy" record --format raw --rate 100 --threads --idle --native -o /tmp/pyspy_native.txt -- \
