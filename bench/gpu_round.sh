@@ -74,9 +74,14 @@
 # --warmup-scale flag: bench/RESULTS.md.) The next A/B, this session's replay path against the tree
 # before it: `bash bench/make_overlay.sh 3aad855 runs/old_overlay14`, carry it, and
 # `OVERLAY=runs/old_overlay14 RUNS="n1 o1 n2 o2 n3 o3" PART=13 bash bench/gpu_round.sh runs/dtu24_full`.
+# PART=14 [RUNS="n1 f1 n2 f2 n3 f3"] [MIB=1024] bash bench/gpu_round.sh SCENE   (thirty-third session):
+# `aramvs infer` Warp bf16 1280 end to end, the defaults ("n") against the CUDA graphs with the
+# feature pool (`--feature-cache-mib MIB`, "f": each image's features once per scene), alternating;
+# then the pool's eager pass (`--no-cuda-graphs`, "e1") and float32 with TF32 off ("r1"); the maps
+# of f1 against e1 (the same numbers expected), n1, and of both against r1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 11 or 13}
+NAME=round${PART:?PART=1 to 11, 13 or 14}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -372,6 +377,29 @@ elif [ "$PART" = 13 ]; then
     sed -n "/^=== py-spy native/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
     [ -s /tmp/pyspy_native.txt ] && xz -6 -c /tmp/pyspy_native.txt > "$out/pyspy_native.txt.xz"
   fi
+elif [ "$PART" = 14 ]; then
+  scene=${1:?PART=14 needs the scene}
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  notf32=(python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+sys.argv = ['aramvs'] + sys.argv[1:]
+runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
+  for run in ${RUNS:-n1 f1 n2 f2 n3 f3} e1 r1; do
+    cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}")
+    case $run in
+      f*) cmd+=(--feature-cache-mib "${MIB:-1024}") ;;
+      e*) cmd+=(--feature-cache-mib "${MIB:-1024}" --no-cuda-graphs) ;;
+      r*) cmd=("${notf32[@]}" infer "$scene" --out "$root/$run" --backend warp --amp off --num-src 6 \
+               --planes dtu_test --max-size 1280 --no-progress) ;;
+    esac
+    e2e "$run" "$run" "$root/$run" "${cmd[@]}"
+  done
+  agreement "$root/e1" "$root/f1"
+  agreement "$root/n1" "$root/f1"
+  agreement "$root/r1" "$root/n1"
+  agreement "$root/r1" "$root/f1"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

@@ -111,3 +111,86 @@ class FeatureCache:
 
 def _nbytes(maps: list[torch.Tensor]) -> int:
     return sum(t.numel() * t.element_size() for t in maps)
+
+
+class FeatureSlots:
+    """Which slot of a fixed pool holds each view's feature maps, for a known sequence of items.
+
+    The CUDA-graph runner (:mod:`aramvs.pipeline._infer_graph`) keeps the maps in one
+    preallocated tensor per level ([slots, C_k, h_k, w_k]): its graphs read and write fixed
+    addresses, so the cache hands out slot numbers instead of tensors. The policy is
+    :class:`FeatureCache`'s: a view is computed once while it is held; when no slot is free,
+    the held view needed again last (or never) gives up its slot (Belady's rule).
+
+    Args:
+        schedule: the view ids of each item, in the order :meth:`assign` is asked for them.
+        slots: the pool's size, at least the most views of one item.
+
+    Attributes:
+        computed, reused: views whose maps were computed / found in a slot so far.
+    """
+
+    def __init__(self, schedule: Sequence[Sequence[int]], slots: int):
+        self._schedule = [list(v) for v in schedule]
+        most = max((len(set(v)) for v in self._schedule), default=0)
+        if slots < most:
+            raise ValueError(f"FeatureSlots: {slots} slots cannot hold an item of {most} views")
+        self.slots = int(slots)
+        self._uses: dict[int, list[int]] = {}
+        for step, views in enumerate(self._schedule):
+            for v in views:
+                uses = self._uses.setdefault(v, [])
+                if not uses or uses[-1] != step:
+                    uses.append(step)
+        self._slot_of: dict[int, int] = {}
+        self._free = list(range(self.slots - 1, -1, -1))  # popped from the end: slot 0 first
+        self._step = 0
+        self.computed = self.reused = 0
+
+    @staticmethod
+    def distinct_views(schedule: Sequence[Sequence[int]]) -> int:
+        """How many different views a schedule uses (more slots than that are never needed)."""
+        return len({v for views in schedule for v in views})
+
+    def assign(self, step: int) -> tuple[list[int], list[tuple[int, int]]]:
+        """Slots for item ``step``'s views.
+
+        Returns:
+            (slots, new): the slot of each of the item's views, in the schedule's order, and
+            ``(position, slot)`` for each view whose maps the caller must compute into its slot
+            now (the others are held from earlier items).
+        """
+        if step < self._step or step >= len(self._schedule):
+            raise ValueError(f"FeatureSlots: item {step} asked for after item {self._step - 1} "
+                             f"(items are served in order, 0..{len(self._schedule) - 1})")
+        self._step = step + 1
+        views = self._schedule[step]
+        slots, new = [], []
+        for pos, v in enumerate(views):
+            s = self._slot_of.get(v)
+            if s is None:
+                s = self._take(step, views)
+                self._slot_of[v] = s
+                new.append((pos, s))
+                self.computed += 1
+            else:
+                self.reused += 1
+            slots.append(s)
+        for v in [v for v in self._slot_of if self._next_use(v, step) is None]:
+            self._free.append(self._slot_of.pop(v))  # needed by no later item
+        return slots, new
+
+    def _take(self, step: int, views: list[int]) -> int:
+        if self._free:
+            return self._free.pop()
+        current = set(views)
+        never = len(self._schedule)
+        victim = max((v for v in self._slot_of if v not in current),
+                     key=lambda v: (self._next_use(v, step) or never, v))
+        return self._slot_of.pop(victim)
+
+    def _next_use(self, v: int, step: int) -> int | None:
+        for s in self._uses.get(v, ()):
+            if s > step:
+                return s
+        return None

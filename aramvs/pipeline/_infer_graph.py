@@ -29,6 +29,8 @@ from contextlib import nullcontext
 
 import torch
 
+from aramvs.pipeline._infer_pool import FeaturePool
+
 #: the network's inputs, in its argument order (the dataset item's keys)
 INPUTS = ("images", "intrinsics", "extrinsics", "depth_range")
 # graphs kept (input shapes): a scene has one; more shapes run eagerly
@@ -43,6 +45,9 @@ class _Captured:
         self.inputs: dict[str, torch.Tensor] | None = None
         self.outputs: dict | None = None
         self.peak_bytes = 0
+        # with the feature pool: the feature network's graph and its inputs (image, slot)
+        self.feature_graph: torch.cuda.CUDAGraph | None = None
+        self.feature_inputs: dict[str, torch.Tensor] | None = None
 
 
 class GraphedNetwork:
@@ -60,8 +65,9 @@ class GraphedNetwork:
     nothing). Not thread-safe; one instance per run. :meth:`close` frees the graphs.
     """
 
-    def __init__(self, model, amp: str, device: torch.device):
+    def __init__(self, model, amp: str, device: torch.device, pool: FeaturePool | None = None):
         self.model, self.amp, self.device = model, amp, torch.device(device)
+        self.pool = pool
         self.stream = torch.cuda.Stream(self.device)
         self._shapes: dict[tuple, _Captured] = {}
         self.failure: str | None = None
@@ -77,19 +83,54 @@ class GraphedNetwork:
             return torch.autocast("cuda", dtype=torch.bfloat16, cache_enabled=False)
         return nullcontext()
 
-    def _run(self, inputs: dict[str, torch.Tensor]) -> dict:
+    def _run(self, inputs: dict[str, torch.Tensor], step: int | None = None) -> dict:
+        """The eager pass: with the feature pool for ``step`` (an int), else the whole network."""
         with torch.no_grad(), self._autocast():
+            if step is not None:
+                out = self._run_pooled(inputs, step)
+                if out is not None:
+                    return out
             return self.model(*(inputs[k] for k in INPUTS), check_values=False)
 
-    def __call__(self, images, intrinsics, extrinsics, depth_range) -> dict:
+    def _run_pooled(self, inputs: dict[str, torch.Tensor], step: int) -> dict | None:
+        """The eager pass from the feature pool (None: the pool could not be made, see
+        :attr:`FeaturePool.disabled`): the maps of the views it lacks computed into their
+        slots one image at a time, then the network on the item's slots, as the two graphs
+        replay it."""
+        pool, images = self.pool, inputs["images"]
+        first = None
+        if pool.maps is None:
+            first = pool.extract(images[0, :1])  # its size sizes the pool
+            if not pool.make(first, images, self.device):
+                return None
+        slots, new = pool.slots.assign(step)
+        for pos, s in new:
+            maps = first if pos == 0 and first is not None else pool.extract(images[0, pos:pos + 1])
+            pool.store(maps, torch.full((1,), s, dtype=torch.long, device=self.device))
+        idx = torch.tensor(slots, dtype=torch.long).pin_memory().to(self.device, non_blocking=True)
+        return self._network(images[:, :1], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
+
+    def _network(self, ref, intrinsics, extrinsics, depth_range, idx) -> dict:
+        """The network after the feature network: the maps of slots ``idx`` gathered from the
+        pool; of the images only the reference ``ref`` [1, 1, 3, H, W] is read (by ADRP), so the
+        others are that one seen again (a stride-0 view)."""
+        images = ref.expand(ref.shape[0], idx.numel(), *ref.shape[2:])
+        return self.model(images, intrinsics, extrinsics, depth_range, features=self.pool.gather(idx),
+                          check_values=False)
+
+    def __call__(self, images, intrinsics, extrinsics, depth_range, step: int | None = None) -> dict:
+        """The pass of one item (the inputs batched); ``step``: the item's place in the feature
+        pool's schedule (with a pool; None runs the whole network)."""
         inputs = dict(zip(INPUTS, (images, intrinsics, extrinsics, depth_range)))
-        key = tuple((tuple(t.shape), t.dtype) for t in inputs.values())
+        if step is not None and (self.pool is None or not self.pool.serves(images)):
+            step = None
+        key = (step is not None,) + tuple((tuple(t.shape), t.dtype) for t in inputs.values())
         state = self._shapes.get(key)
         if state is not None and state.graph is not None and self.failure is None:
-            return self._replay(state, inputs)
+            return self._replay(state, inputs, step)
         torch.cuda.reset_peak_memory_stats(self.device)
         if self.failure is not None or (state is None and len(self._shapes) >= MAX_GRAPHS):
-            out = self._run(self._on_device(inputs, record=False))
+            out = self._run(self._on_device(inputs, record=False), step)
             self.last_peak_bytes = torch.cuda.max_memory_allocated(self.device)
             return out
         current = torch.cuda.current_stream(self.device)
@@ -99,11 +140,13 @@ class GraphedNetwork:
                 inputs = self._on_device(inputs)  # made on the graph's stream
                 if state is None:
                     self._shapes[key] = _Captured()
-                    out = self._run(inputs)
+                    out = self._run(inputs, step)
+                    if step is not None and self.pool.disabled is not None:  # it ran the whole network
+                        self._shapes[(False,) + key[1:]] = self._shapes.pop(key)
                     _record_stream(out, current)  # read, then freed, on the caller's stream
                     self.last_peak_bytes = torch.cuda.max_memory_allocated(self.device)
                 else:
-                    out = self._capture(state, inputs, current)
+                    out = self._capture(state, inputs, current, step)
                     self.last_peak_bytes = max(state.peak_bytes, torch.cuda.max_memory_allocated(self.device))
         finally:
             current.wait_stream(self.stream)
@@ -123,38 +166,71 @@ class GraphedNetwork:
                 out[k] = _to_device(t, self.device)
         return out
 
-    def _replay(self, state: _Captured, inputs: dict[str, torch.Tensor]) -> dict:
+    def _replay(self, state: _Captured, inputs: dict[str, torch.Tensor], step: int | None = None) -> dict:
         """Copy the inputs into the graph's and replay it, on the caller's stream: after the
         caller's work so far (the previous replay and the copies of its outputs among it),
-        before whatever the caller queues next."""
-        for k, t in inputs.items():
-            state.inputs[k].copy_(t, non_blocking=True)
+        before whatever the caller queues next. With the feature pool (``step``): first the
+        feature graph for each view the pool lacks (its image and slot copied in), then the
+        network's graph on the item's slots."""
+        if step is None:
+            for k, t in inputs.items():
+                state.inputs[k].copy_(t, non_blocking=True)
+        else:
+            images = inputs["images"]
+            slots, new = self.pool.slots.assign(step)
+            for pos, s in new:
+                state.feature_inputs["image"].copy_(images[0, pos:pos + 1], non_blocking=True)
+                state.feature_inputs["slot"].fill_(s)
+                state.feature_graph.replay()
+            state.inputs["ref"].copy_(images[:, :1], non_blocking=True)
+            for k in INPUTS[1:]:
+                state.inputs[k].copy_(inputs[k], non_blocking=True)
+            # page-locked: the copy is queued, and the block is not reused before it ran
+            state.inputs["idx"].copy_(torch.tensor(slots, dtype=torch.long).pin_memory(), non_blocking=True)
         state.graph.replay()
         self.replays += 1
         self.last_peak_bytes = state.peak_bytes
         return state.outputs
 
-    def _capture(self, state: _Captured, inputs: dict[str, torch.Tensor], caller: torch.cuda.Stream) -> dict:
+    def _capture(self, state: _Captured, inputs: dict[str, torch.Tensor], caller: torch.cuda.Stream,
+                 step: int | None = None) -> dict:
         """Capture the pass from static copies of ``inputs`` and replay it for them; return
-        the outputs. On failure: note why and run ``inputs`` eagerly instead (its outputs
-        then belong to the ``caller``'s stream)."""
-        state.inputs = {k: t.clone() for k, t in inputs.items()}
+        the outputs. With the feature pool (``step``) two graphs: the feature network on one
+        image into one slot, and the rest on the slots of an item. On failure: note why and
+        run ``inputs`` eagerly instead (its outputs then belong to the ``caller``'s stream)."""
+        if step is None:
+            state.inputs = {k: t.clone() for k, t in inputs.items()}
+        else:
+            images = inputs["images"]
+            state.inputs = {"ref": images[:, :1].clone(), "idx": torch.zeros(images.shape[1], dtype=torch.long,
+                                                                             device=self.device)}
+            state.inputs.update({k: inputs[k].clone() for k in INPUTS[1:]})
+            state.feature_inputs = {"image": images[0, :1].clone(),
+                                    "slot": torch.zeros(1, dtype=torch.long, device=self.device)}
         graph = torch.cuda.CUDAGraph()
         try:
+            if step is not None:
+                state.feature_graph = torch.cuda.CUDAGraph()
+                with torch.cuda.graph(state.feature_graph, stream=self.stream, capture_error_mode="thread_local"):
+                    with torch.no_grad(), self._autocast():
+                        self.pool.store(self.pool.extract(state.feature_inputs["image"]), state.feature_inputs["slot"])
             # thread-local: the reading threads may pin host memory meanwhile
             with torch.cuda.graph(graph, stream=self.stream, capture_error_mode="thread_local"):
-                outputs = self._run(state.inputs)
+                if step is None:
+                    outputs = self._run(state.inputs)
+                else:
+                    with torch.no_grad(), self._autocast():
+                        outputs = self._network(*(state.inputs[k] for k in ("ref",) + INPUTS[1:] + ("idx",)))
         except Exception as e:  # noqa: BLE001 - the capture failed: eager from now on
             self.failure = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
-            state.inputs = None
-            out = self._run(inputs)
+            state.inputs = state.feature_inputs = state.feature_graph = None
+            out = self._run(inputs, step)
             _record_stream(out, caller)
             return out
         state.graph, state.outputs = graph, outputs
         state.peak_bytes = torch.cuda.max_memory_allocated(self.device)
-        graph.replay()
-        self.replays += 1
-        return outputs
+        # the item's own inputs, from the copies on the graph's stream (its stream is current here)
+        return self._replay(state, inputs, step)
 
     def peak_bytes(self) -> int:
         """The largest device memory a captured pass held (allocated while capturing: its

@@ -90,6 +90,8 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         confidence: "final" (the last stage's) or "stage1" (the coarse stage's).
         features: a :class:`aramvs.pipeline._infer_features.FeatureCache` with ``step`` the
             item's place in its schedule, or None (the whole network on the item's views).
+        step: the item's place in the schedule of the feature cache, or of the graph
+            runner's feature pool.
         keep_outputs: keep the network's output dict on the device (for ``on_view``).
         graphed: a :class:`aramvs.pipeline._infer_graph.GraphedNetwork` of ``model`` to run the
             pass (from its CUDA graphs), or None (the model itself). Its outputs are
@@ -122,7 +124,7 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         events[0].record()
     try:
         if graphed is not None:
-            res = graphed(*(batch[k] for k in INPUTS))
+            res = graphed(*(batch[k] for k in INPUTS), step=step)
         else:
             with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
                                    if amp == "bf16" and cuda else nullcontext()):

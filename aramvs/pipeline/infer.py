@@ -77,13 +77,16 @@ class InferConfig:
             per reference using it, one image at a time. 0: every reference runs the whole
             network on its views (one batch), nothing reused across references. Dropped
             when the device runs short of memory for a view. None (default):
-            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). Not part of
+            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). With CUDA
+            graphs the budget is the graph runner's feature pool instead
+            (:mod:`aramvs.pipeline._infer_pool`: the feature network's graph replayed for the
+            views the pool lacks, then the rest's graph on the pool's slots). Not part of
             the output folder's fingerprint: the maps are the same on the CPU; on CUDA
             16-bit convolutions of one image and of seven round differently.
         cuda_graphs: on CUDA, replay the network's pass from a CUDA graph captured at the
             second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
-            launch a view instead of hundreds of kernels. Used for the network without the
-            feature cache and without ``on_view``; the maps are the same numbers.
+            launch a view instead of hundreds of kernels. Used for the network without
+            ``on_view``; the maps are the same numbers as the eager pass's.
     """
 
     num_src: int = 4
@@ -242,8 +245,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     writer = Writer(threads, depth=2 * threads)
-    features = _feature_cache(model, ds, todo, config, device)
-    graphed = _graphed(model, config, device, features, on_view)
+    graphed = _graphed(model, ds, todo, config, device, on_view)
+    features = _feature_cache(model, ds, todo, config, device) if graphed is None else None
     guard = MemoryGuard(model, device, config.memory_fraction)
     clock["setup"] = time.perf_counter() - t_start
     lag = _views_in_flight(device)
@@ -316,6 +319,12 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             clock["features_computed"], clock["features_reused"] = features.computed, features.reused
         if graphed is not None:
             clock["graph_replays"] = graphed.replays
+            slots = graphed.pool.slots if graphed.pool is not None else None
+            if slots is not None:
+                clock["features_computed"], clock["features_reused"] = slots.computed, slots.reused
+            if graphed.pool is not None and graphed.pool.disabled is not None:
+                warnings.warn(f"infer: feature maps not reused across views: {graphed.pool.disabled}; raise "
+                              f"--feature-cache-mib", RuntimeWarning, stacklevel=2)
             if graphed.failure is not None:
                 warnings.warn(f"infer: the network's CUDA graph could not be captured ({graphed.failure}); "
                               f"the views ran without it", RuntimeWarning, stacklevel=2)
@@ -333,15 +342,21 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     return [records[i] for i in indices]
 
 
-def _graphed(model, config: InferConfig, device: torch.device, features, on_view):
+def _graphed(model, ds, todo: list[int], config: InferConfig, device: torch.device, on_view):
     """The CUDA-graph runner of the network for this run, or None (off, not CUDA, the plane
-    sweep, the feature cache or ``on_view`` in use: they need the eager pass)."""
+    sweep, or ``on_view`` in use: they need the eager pass). The feature cache's budget
+    becomes its feature pool (:mod:`aramvs.pipeline._infer_pool`)."""
     if not (config.cuda_graphs and device.type == "cuda" and hasattr(model, "check_camera_values")
-            and features is None and on_view is None):
+            and on_view is None):
         return None
     from aramvs.pipeline._infer_graph import GraphedNetwork
+    from aramvs.pipeline._infer_pool import FeaturePool
 
-    return GraphedNetwork(model, config.amp, device)
+    mib = config.feature_cache_mib if config.feature_cache_mib is not None else default_feature_cache_mib(device)
+    pool = None
+    if mib and hasattr(model, "extract_features"):
+        pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], mib << 20)
+    return GraphedNetwork(model, config.amp, device, pool)
 
 
 def _views_in_flight(device: torch.device) -> int:

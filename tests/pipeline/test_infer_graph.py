@@ -18,23 +18,30 @@ class TestGraphChoice:
         with pytest.raises(ConfigError, match="cuda_graphs"):
             InferConfig(cuda_graphs=1)
 
-    def test_only_the_network_on_cuda_without_cache_or_callback(self, model_and_item, monkeypatch):
+    def test_only_the_network_on_cuda_without_callback(self, model_and_item, monkeypatch):
+        from types import SimpleNamespace
+
         import aramvs.pipeline._infer_graph as graph_mod
         from aramvs.eval.baselines import PlaneSweepMVS
+        from aramvs.pipeline._infer_pool import FeaturePool
         from aramvs.pipeline.infer import InferConfig, _graphed
 
         model, _ = model_and_item
         made = []
-        monkeypatch.setattr(graph_mod, "GraphedNetwork", lambda m, amp, dev: made.append((m, amp, dev)) or "g")
+        monkeypatch.setattr(graph_mod, "GraphedNetwork", lambda m, amp, dev, pool: made.append((m, amp, dev, pool)) or "g")
+        ds = SimpleNamespace(view_ids=lambda i: [i, i + 1])
         cuda, cpu = torch.device("cuda"), torch.device("cpu")
         cfg = InferConfig(amp="bf16")
-        assert _graphed(model, cfg, cuda, None, None) == "g" and made == [(model, "bf16", cuda)]
-        assert _graphed(model, cfg, cpu, None, None) is None
-        assert _graphed(model, InferConfig(cuda_graphs=False), cuda, None, None) is None
-        assert _graphed(model, cfg, cuda, object(), None) is None  # the feature cache
-        assert _graphed(model, cfg, cuda, None, lambda *a: None) is None  # on_view
-        assert _graphed(PlaneSweepMVS(), cfg, cuda, None, None) is None
+        assert _graphed(model, ds, [0, 1], cfg, cuda, None) == "g" and made == [(model, "bf16", cuda, None)]
+        assert _graphed(model, ds, [0, 1], cfg, cpu, None) is None
+        assert _graphed(model, ds, [0, 1], InferConfig(cuda_graphs=False), cuda, None) is None
+        assert _graphed(model, ds, [0, 1], cfg, cuda, lambda *a: None) is None  # on_view
+        assert _graphed(PlaneSweepMVS(), ds, [0, 1], cfg, cuda, None) is None
         assert len(made) == 1
+        # the feature cache's budget becomes the runner's feature pool, over the run's items
+        assert _graphed(model, ds, [0, 1], InferConfig(feature_cache_mib=64), cuda, None) == "g"
+        pool = made[-1][3]
+        assert isinstance(pool, FeaturePool) and pool.budget_bytes == 64 << 20 and pool.schedule == [[0, 1], [1, 2]]
 
     def test_cli_flag(self, scene, ckpt, tmp_path, monkeypatch):
         import aramvs.pipeline.infer as infer_mod
@@ -143,6 +150,25 @@ class TestGraphedNetworkCUDA:
         a, b = _files(outs[False]), _files(outs[True])
         assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k.endswith(".pfm"))
 
+    def test_the_feature_pool_gives_the_eager_cache_maps(self, scene, ckpt, tmp_path):
+        """Graphs with the feature pool against the eager feature cache: both compute each
+        image's maps alone, so the depth maps are the same numbers."""
+        from aramvs.checkpoint import build_model, load_checkpoint
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        dev = torch.device("cuda")
+        model = build_model(load_checkpoint(ckpt), backend="auto").to(dev).eval()
+        outs, t = {}, {}
+        for graphs in (False, True):
+            outs[graphs] = tmp_path / str(graphs)
+            t[graphs] = {}
+            infer_scene(scene, model, outs[graphs], InferConfig(num_src=2, cuda_graphs=graphs, feature_cache_mib=256),
+                        device=dev, progress=False, timings=t[graphs])
+        assert t[True]["graph_replays"] == 5 and t[True]["features_computed"] == 6
+        assert t[False]["features_computed"] == 6
+        a, b = _files(outs[False]), _files(outs[True])
+        assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k.endswith(".pfm"))
+
 
 class TestGraphedPassIsUsed:
     def test_infer_runs_the_views_through_the_graph_runner(self, scene, ckpt, tmp_path, monkeypatch):
@@ -156,7 +182,9 @@ class TestGraphedPassIsUsed:
         class Runner:  # stands in for GraphedNetwork on the CPU: the eager pass, counted
             failure, replays, closed, calls, last_peak_bytes = None, 0, False, 0, 0
 
-            def __call__(self, *inputs):
+            pool = None
+
+            def __call__(self, *inputs, step=None):
                 Runner.calls += 1
                 with torch.no_grad():
                     return model(*inputs, check_values=False)

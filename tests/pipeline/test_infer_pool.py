@@ -1,0 +1,294 @@
+"""The CUDA-graph runner's feature pool in `aramvs infer`: which slot holds which view
+(aramvs.pipeline._infer_features.FeatureSlots), the pool's tensors (aramvs.pipeline._infer_pool),
+the runner's steps with it (torch.cuda stood in for on the CPU) and its maps against the plain
+network's."""
+from __future__ import annotations
+
+import random
+
+import pytest
+import torch
+
+from aramvs.pipeline._infer_features import FeatureCache, FeatureSlots
+from aramvs.pipeline._infer_pool import FeaturePool
+
+
+def _check_serves(slots: FeatureSlots, schedule) -> list[int]:
+    """Run every item through ``slots``, tracking what each slot holds; every view must find
+    its own maps. Returns the computed count per item."""
+    held: dict[int, int] = {}  # slot -> view whose maps it holds
+    counts = []
+    for step, views in enumerate(schedule):
+        got, new = slots.assign(step)
+        assert len(got) == len(views) and all(0 <= s < slots.slots for s in got)
+        for pos, s in new:
+            held[s] = views[pos]
+        assert [held[s] for s in got] == list(views)
+        assert len(set(got)) == len(set(views))  # distinct views, distinct slots
+        counts.append(len(new))
+    return counts
+
+
+def _random_schedule(rng, n_views=12, n_items=20, per_item=4):
+    return [rng.sample(range(n_views), per_item) for _ in range(n_items)]
+
+
+class TestFeatureSlots:
+    def test_every_view_finds_its_maps(self):
+        rng = random.Random(0)
+        for _ in range(30):
+            schedule = _random_schedule(rng, per_item=rng.randint(1, 5))
+            slots = FeatureSlots(schedule, rng.randint(5, 14))
+            counts = _check_serves(slots, schedule)
+            assert slots.computed == sum(counts)
+            assert slots.computed + slots.reused == sum(len(v) for v in schedule)
+
+    def test_enough_slots_compute_each_view_once(self):
+        schedule = _random_schedule(random.Random(1))
+        slots = FeatureSlots(schedule, FeatureSlots.distinct_views(schedule))
+        _check_serves(slots, schedule)
+        assert slots.computed == FeatureSlots.distinct_views(schedule)
+
+    def test_evicts_the_view_needed_again_last(self):
+        # two slots beyond the item: after [0, 1, 2] the next item needs 3; 1 is used again
+        # at step 2, 2 at step 3, 0 never: 0 gives way first, then 2 (needed last)
+        schedule = [[0, 1, 2], [3, 1], [1, 4], [2]]
+        slots = FeatureSlots(schedule, 3)
+        _check_serves(slots, schedule)
+        assert slots.computed == 5  # 0, 1, 2, 3, 4: each once
+
+    def test_as_good_as_the_eager_cache(self):
+        """The same rule as FeatureCache: with the pool one item larger than the cache's
+        capacity, the same views are computed on DTU's pattern (each view with its neighbours)."""
+        n, per = 30, 7
+        schedule = [[v] + [(v + d) % n for d in (1, -1, 2, -2, 3, -3)] for v in range(n)]
+        for cap in (3, 8, 15):
+            cache = FeatureCache(lambda im: [torch.zeros(1)], schedule, cap * 4)
+            for step, views in enumerate(schedule):
+                cache.features(step, torch.zeros(len(views), 1))
+            slots = FeatureSlots(schedule, cap + per)
+            _check_serves(slots, schedule)
+            assert slots.computed <= cache.computed
+
+    def test_a_repeated_view_takes_one_slot(self):
+        slots = FeatureSlots([[5, 5, 6]], 2)
+        got, new = slots.assign(0)
+        assert got[0] == got[1] != got[2] and len(new) == 2
+
+    def test_errors(self):
+        with pytest.raises(ValueError, match="2 slots cannot hold an item of 3"):
+            FeatureSlots([[0, 1, 2]], 2)
+        slots = FeatureSlots([[0, 1], [1, 2], [2, 3]], 3)
+        slots.assign(1)  # an item may be skipped
+        with pytest.raises(ValueError, match="item 0 asked for after item 1"):
+            slots.assign(0)
+        with pytest.raises(ValueError, match="asked for after"):
+            slots.assign(3)
+
+
+def _extract(images):
+    """A stand-in feature network: a channels-last map and a plain one per image."""
+    assert images.shape[0] == 1
+    a = torch.cat([images, images * 2], 1).contiguous(memory_format=torch.channels_last)  # [1, 6, H, W]
+    return [a, images[:, :1, ::2, ::2] + 1]
+
+
+class TestFeaturePool:
+    def _pool(self, budget, schedule=((0, 1), (1, 2), (2, 3))):
+        return FeaturePool(_extract, schedule, budget)
+
+    def test_store_and_gather_keep_values_and_layout(self):
+        pool = self._pool(1 << 20)
+        imgs = torch.rand(1, 2, 3, 4, 6)
+        first = _extract(imgs[0, :1])
+        assert pool.make(first, imgs, torch.device("cpu"))
+        assert pool.slots.slots == 4 and pool.image_shape == (3, 4, 6)  # the run's 4 views, under the budget
+        assert tuple(pool.maps[0].shape) == (4, 4, 6, 6) and tuple(pool.maps[1].shape) == (4, 1, 2, 3)
+        maps1 = _extract(imgs[0, 1:2])
+        pool.store(first, torch.tensor([2]))
+        pool.store(maps1, torch.tensor([0]))
+        out = pool.gather(torch.tensor([0, 2]))
+        assert torch.equal(out[0], torch.cat([maps1[0], first[0]])) and torch.equal(out[1], torch.cat([maps1[1],
+                                                                                                       first[1]]))
+        assert out[0].is_contiguous(memory_format=torch.channels_last)  # as the feature network gave it
+        assert pool.nbytes == sum(m.numel() * 4 for m in pool.maps)
+        assert pool.serves(imgs) and not pool.serves(torch.rand(1, 2, 3, 8, 6))
+
+    def test_slots_within_the_budget(self):
+        imgs = torch.rand(1, 2, 3, 4, 6)
+        first = _extract(imgs[0, :1])
+        per_image = sum(m.numel() * 4 for m in first)
+        pool = self._pool(3 * per_image + 5)
+        assert pool.make(first, imgs, torch.device("cpu")) and pool.slots.slots == 3
+
+    def test_too_small_a_budget_disables_it(self):
+        imgs = torch.rand(1, 2, 3, 4, 6)
+        first = _extract(imgs[0, :1])
+        pool = self._pool(2 * sum(m.numel() * 4 for m in first))
+        assert not pool.make(first, imgs, torch.device("cpu"))
+        assert "holds 2 views' maps" in pool.disabled and "one item's 2" in pool.disabled
+        assert not pool.serves(imgs) and pool.maps is None
+
+    def test_bad_budget(self):
+        with pytest.raises(ValueError, match="budget_bytes"):
+            self._pool(-1)
+
+
+class _FakeStream:
+    def __init__(self, device=None):
+        self.cuda_stream = 4343
+        self.waits = 0
+
+    def wait_stream(self, other):
+        self.waits += 1
+
+    def synchronize(self):
+        pass
+
+
+class _FakeGraph:
+    def __init__(self):
+        self.replays = 0
+
+    def replay(self):
+        self.replays += 1
+
+
+@pytest.fixture
+def fake_cuda(monkeypatch):
+    """torch.cuda's stream, graph and memory calls stood in for: a capture runs its body
+    once (as the eager pass would), a replay only counts."""
+    from contextlib import contextmanager, nullcontext
+
+    import aramvs.pipeline._infer_graph as graph_mod
+
+    state = {"captures": 0}
+    monkeypatch.setattr(graph_mod, "_to_device", lambda t, device: t.clone())
+
+    @contextmanager
+    def graph(g, stream=None, capture_error_mode="global"):
+        state["captures"] += 1
+        yield
+
+    stream = _FakeStream()
+    monkeypatch.setattr(torch.cuda, "Stream", lambda device=None: stream)
+    monkeypatch.setattr(torch.cuda, "current_stream", lambda device=None: stream)
+    monkeypatch.setattr(torch.cuda, "stream", lambda s: nullcontext())
+    monkeypatch.setattr(torch.cuda, "CUDAGraph", _FakeGraph)
+    monkeypatch.setattr(torch.cuda, "graph", graph)
+    monkeypatch.setattr(torch.cuda, "reset_peak_memory_stats", lambda device=None: None)
+    monkeypatch.setattr(torch.cuda, "max_memory_allocated", lambda device=None: 7)
+    monkeypatch.setattr(torch.Tensor, "record_stream", lambda self, s: None)
+    monkeypatch.setattr(torch.Tensor, "pin_memory", lambda self, *a: self)
+    return state
+
+
+class _Model:
+    """A stand-in network: the feature maps given are summed per view into the depth."""
+
+    def __init__(self):
+        self.calls, self.extracted = [], []
+
+    def extract_features(self, images):
+        self.extracted.append(float(images[0, 0, 0, 0]))
+        return _extract(images)
+
+    def __call__(self, images, K, E, r, features=None, check_values=True):
+        assert check_values is False and features is not None
+        self.calls.append((images, [f.clone() for f in features]))
+        return {"depth": features[1].sum(1)[None]}
+
+
+def _item(views, size=(4, 6)):
+    """The batched inputs of an item whose images hold their view id."""
+    n = len(views)
+    images = torch.stack([torch.full((3, *size), float(v)) for v in views])[None]
+    return images, torch.eye(3).expand(1, n, 3, 3), torch.eye(4).expand(1, n, 4, 4), torch.tensor([[1.0, 2.0]])
+
+
+class TestPooledRunner:
+    SCHEDULE = [[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 0]]
+
+    def test_eager_then_two_graphs_then_replays(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g(*_item(self.SCHEDULE[0]), step=0)  # eager: the three views' maps into the pool
+        assert model.extracted == [0.0, 1.0, 2.0] and pool.slots.slots == 5
+        images, feats = model.calls[0]
+        assert images.shape == (1, 3, 3, 4, 6) and images.stride(1) == 0  # the reference, seen three times
+        assert torch.equal(feats[1][:, 0], torch.tensor([1.0, 2.0, 3.0])[:, None, None].expand(3, 2, 3))
+        g(*_item(self.SCHEDULE[1]), step=1)  # captured (bodies run once here), then replayed
+        state = next(iter(g._shapes.values()))
+        assert fake_cuda["captures"] == 2 and state.feature_graph.replays == 1 and g.replays == 1
+        assert torch.equal(state.feature_inputs["image"], torch.full((1, 3, 4, 6), 3.0))  # view 3, the new one
+        slot3 = int(state.feature_inputs["slot"])
+        assert state.inputs["idx"].tolist()[2] == slot3 and torch.equal(state.inputs["ref"], torch.ones(1, 1, 3, 4, 6))
+        calls = len(model.calls)
+        g(*_item(self.SCHEDULE[2]), step=2)  # replays only: the feature graph once (view 4), the rest once
+        assert len(model.calls) == calls and state.feature_graph.replays == 2 and g.replays == 2
+        assert torch.equal(state.feature_inputs["image"], torch.full((1, 3, 4, 6), 4.0))
+        g(*_item(self.SCHEDULE[3]), step=3)  # every view held: the feature graph not replayed
+        assert state.feature_graph.replays == 2 and g.replays == 3
+        assert len(set(state.inputs["idx"].tolist())) == 3
+        assert pool.slots.computed == 5 and pool.slots.reused == 7
+        g.close()
+
+    def test_another_size_runs_the_whole_network(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g(*_item(self.SCHEDULE[0]), step=0)
+        with pytest.raises(AssertionError):  # the stand-in insists on features: the plain pass was asked for
+            g(*_item(self.SCHEDULE[1], size=(8, 6)), step=1)
+        assert pool.slots.computed == 3  # the other size took no slots
+        g.close()
+
+    def test_a_disabled_pool_runs_the_whole_network(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        seen = []
+
+        class Plain(_Model):
+            def __call__(self, images, K, E, r, features=None, check_values=True):
+                seen.append(features)
+                return {"depth": images.sum((1, 2))}
+
+        model = Plain()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1)  # room for nothing
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g(*_item(self.SCHEDULE[0]), step=0)
+        assert seen == [None] and pool.disabled is not None
+        g(*_item(self.SCHEDULE[1]), step=1)
+        g(*_item(self.SCHEDULE[2]), step=2)
+        assert seen == [None, None] and g.replays == 2  # eager, captured (whole network), replayed
+        g.close()
+
+
+class TestPooledMapsCPU:
+    def test_the_pooled_pass_gives_the_plain_maps(self, scene, ckpt, fake_cuda):
+        """Eager from the pool (as after a failed capture) on the real network: the same depth
+        maps as the network on its views (float32 on the CPU: the same numbers)."""
+        from aramvs.checkpoint import build_model, load_checkpoint
+        from aramvs.data.datasets import SceneDataset
+        from aramvs.pipeline._infer_graph import INPUTS, GraphedNetwork
+
+        model = build_model(load_checkpoint(ckpt), backend="torch").eval()
+        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
+        todo = list(range(len(ds)))
+        pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], 1 << 30)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g.failure = "stood in: eager from the pool"
+        for step, i in enumerate(todo):
+            item = ds[i]
+            batch = [item[k][None] for k in INPUTS]
+            with torch.no_grad():
+                want = model(*batch, check_values=False)
+            got = g(*batch, step=step)
+            assert torch.equal(got["depth"], want["depth"]) and torch.equal(got["confidence"], want["confidence"])
+        assert pool.slots.computed == len({v for i in todo for v in ds.view_ids(i)})
+        g.close()
