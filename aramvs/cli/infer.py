@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--feature-cache-mib", type=int, default=None,
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "
-                        "views' features itself (default: 1024 on the CPU, 0 on CUDA, where it measured no faster)")
+                        "views' features itself (default: 1024; on CUDA with graphs it is the graph runner's feature pool)")
     p.add_argument("--no-cuda-graphs", action="store_true",
                    help="network on CUDA: queue every view's kernels one by one instead of replaying the pass "
                         "from a CUDA graph captured at the second view (the default; same depth maps)")

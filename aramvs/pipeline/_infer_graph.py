@@ -48,6 +48,9 @@ class _Captured:
         # with the feature pool: the feature network's graph and its inputs (image, slot)
         self.feature_graph: torch.cuda.CUDAGraph | None = None
         self.feature_inputs: dict[str, torch.Tensor] | None = None
+        # the small inputs in one device buffer (:func:`pack_inputs`), which the graph's
+        # camera, range and slot inputs are views of: one copy a replay instead of four
+        self.packed: torch.Tensor | None = None
 
 
 class GraphedNetwork:
@@ -111,23 +114,26 @@ class GraphedNetwork:
         return self._network(images[:, :1], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
 
     def _network(self, ref, intrinsics, extrinsics, depth_range, idx) -> dict:
-        """The network after the feature network: the maps of slots ``idx`` gathered from the
-        pool; of the images only the reference ``ref`` [1, 1, 3, H, W] is read (by ADRP), so the
-        others are that one seen again (a stride-0 view)."""
+        """The network after the feature network: the maps of slots ``idx`` (integers, of any
+        dtype) gathered from the pool; of the images only the reference ``ref`` [1, 1, 3, H, W]
+        is read (by ADRP), so the others are that one seen again (a stride-0 view)."""
         images = ref.expand(ref.shape[0], idx.numel(), *ref.shape[2:])
-        return self.model(images, intrinsics, extrinsics, depth_range, features=self.pool.gather(idx),
+        return self.model(images, intrinsics, extrinsics, depth_range, features=self.pool.gather(idx.long()),
                           check_values=False)
 
-    def __call__(self, images, intrinsics, extrinsics, depth_range, step: int | None = None) -> dict:
+    def __call__(self, images, intrinsics, extrinsics, depth_range, step: int | None = None,
+                 packed: torch.Tensor | None = None) -> dict:
         """The pass of one item (the inputs batched); ``step``: the item's place in the feature
-        pool's schedule (with a pool; None runs the whole network)."""
+        pool's schedule (with a pool; None runs the whole network); ``packed``: the item's
+        :func:`pack_inputs` in page-locked memory (a replay then copies the small inputs at once;
+        with the pool the slots are written into its last entries)."""
         inputs = dict(zip(INPUTS, (images, intrinsics, extrinsics, depth_range)))
         if step is not None and (self.pool is None or not self.pool.serves(images)):
             step = None
         key = (step is not None,) + tuple((tuple(t.shape), t.dtype) for t in inputs.values())
         state = self._shapes.get(key)
         if state is not None and state.graph is not None and self.failure is None:
-            return self._replay(state, inputs, step)
+            return self._replay(state, inputs, step, packed)
         torch.cuda.reset_peak_memory_stats(self.device)
         if self.failure is not None or (state is None and len(self._shapes) >= MAX_GRAPHS):
             out = self._run(self._on_device(inputs, record=False), step)
@@ -146,7 +152,7 @@ class GraphedNetwork:
                     _record_stream(out, current)  # read, then freed, on the caller's stream
                     self.last_peak_bytes = torch.cuda.max_memory_allocated(self.device)
                 else:
-                    out = self._capture(state, inputs, current, step)
+                    out = self._capture(state, inputs, current, step, packed)
                     self.last_peak_bytes = max(state.peak_bytes, torch.cuda.max_memory_allocated(self.device))
         finally:
             current.wait_stream(self.stream)
@@ -166,45 +172,61 @@ class GraphedNetwork:
                 out[k] = _to_device(t, self.device)
         return out
 
-    def _replay(self, state: _Captured, inputs: dict[str, torch.Tensor], step: int | None = None) -> dict:
+    def _replay(self, state: _Captured, inputs: dict[str, torch.Tensor], step: int | None = None,
+                packed: torch.Tensor | None = None) -> dict:
         """Copy the inputs into the graph's and replay it, on the caller's stream: after the
         caller's work so far (the previous replay and the copies of its outputs among it),
         before whatever the caller queues next. With the feature pool (``step``): first the
         feature graph for each view the pool lacks (its image and slot copied in), then the
         network's graph on the item's slots."""
+        images = inputs["images"]
+        slots = None
         if step is None:
-            for k, t in inputs.items():
-                state.inputs[k].copy_(t, non_blocking=True)
+            state.inputs["images"].copy_(images, non_blocking=True)
         else:
-            images = inputs["images"]
             slots, new = self.pool.slots.assign(step)
             for pos, s in new:
                 state.feature_inputs["image"].copy_(images[0, pos:pos + 1], non_blocking=True)
                 state.feature_inputs["slot"].fill_(s)
                 state.feature_graph.replay()
             state.inputs["ref"].copy_(images[:, :1], non_blocking=True)
+        if state.packed is not None and packed is not None and packed.shape == state.packed.shape:
+            if slots is not None:
+                packed.numpy()[-len(slots):] = slots  # host memory of this item's own: no torch call
+            state.packed.copy_(packed, non_blocking=True)
+        else:
             for k in INPUTS[1:]:
                 state.inputs[k].copy_(inputs[k], non_blocking=True)
-            # page-locked: the copy is queued, and the block is not reused before it ran
-            state.inputs["idx"].copy_(torch.tensor(slots, dtype=torch.long).pin_memory(), non_blocking=True)
+            if slots is not None:
+                # page-locked: the copy is queued, and the block is not reused before it ran
+                idx = state.inputs["idx"]
+                idx.copy_(torch.tensor(slots, dtype=idx.dtype).pin_memory(), non_blocking=True)
         state.graph.replay()
         self.replays += 1
         self.last_peak_bytes = state.peak_bytes
         return state.outputs
 
     def _capture(self, state: _Captured, inputs: dict[str, torch.Tensor], caller: torch.cuda.Stream,
-                 step: int | None = None) -> dict:
+                 step: int | None = None, packed: torch.Tensor | None = None) -> dict:
         """Capture the pass from static copies of ``inputs`` and replay it for them; return
         the outputs. With the feature pool (``step``) two graphs: the feature network on one
         image into one slot, and the rest on the slots of an item. On failure: note why and
         run ``inputs`` eagerly instead (its outputs then belong to the ``caller``'s stream)."""
-        if step is None:
-            state.inputs = {k: t.clone() for k, t in inputs.items()}
+        images = inputs["images"]
+        n = images.shape[1]
+        if packed is not None and packed.numel() == packed_size(n) and packed.dtype == inputs["intrinsics"].dtype:
+            state.packed = _to_device(packed, self.device)
+            K, E, r, idx = unpack_inputs(state.packed, n)
+            state.inputs = {"intrinsics": K, "extrinsics": E, "depth_range": r}
         else:
-            images = inputs["images"]
-            state.inputs = {"ref": images[:, :1].clone(), "idx": torch.zeros(images.shape[1], dtype=torch.long,
-                                                                             device=self.device)}
-            state.inputs.update({k: inputs[k].clone() for k in INPUTS[1:]})
+            state.inputs = {k: inputs[k].clone() for k in INPUTS[1:]}
+            idx = None
+        if step is None:
+            state.inputs["images"] = images.clone()
+        else:
+            if idx is None:
+                idx = torch.zeros(n, dtype=torch.long, device=self.device)
+            state.inputs.update(ref=images[:, :1].clone(), idx=idx)
             state.feature_inputs = {"image": images[0, :1].clone(),
                                     "slot": torch.zeros(1, dtype=torch.long, device=self.device)}
         graph = torch.cuda.CUDAGraph()
@@ -223,14 +245,14 @@ class GraphedNetwork:
                         outputs = self._network(*(state.inputs[k] for k in ("ref",) + INPUTS[1:] + ("idx",)))
         except Exception as e:  # noqa: BLE001 - the capture failed: eager from now on
             self.failure = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
-            state.inputs = state.feature_inputs = state.feature_graph = None
+            state.inputs = state.feature_inputs = state.feature_graph = state.packed = None
             out = self._run(inputs, step)
             _record_stream(out, caller)
             return out
         state.graph, state.outputs = graph, outputs
         state.peak_bytes = torch.cuda.max_memory_allocated(self.device)
         # the item's own inputs, from the copies on the graph's stream (its stream is current here)
-        return self._replay(state, inputs, step)
+        return self._replay(state, inputs, step, packed)
 
     def peak_bytes(self) -> int:
         """The largest device memory a captured pass held (allocated while capturing: its
@@ -247,6 +269,29 @@ class GraphedNetwork:
 
             _cost_volume_tex.release_textures(self.stream.cuda_stream)
             self._held = False
+
+
+def packed_size(views: int) -> int:
+    """Entries of :func:`pack_inputs` for an item of ``views`` views."""
+    return 26 * views + 2
+
+
+def pack_inputs(intrinsics: torch.Tensor, extrinsics: torch.Tensor, depth_range: torch.Tensor) -> torch.Tensor | None:
+    """An item's small inputs (unbatched: intrinsics [N, 3, 3], extrinsics [N, 4, 4],
+    depth_range [2]) in one 1-D tensor of their dtype, then N entries for the feature pool's
+    slots (zeros; exact as floats): [26 N + 2]. None where their dtypes differ."""
+    if not intrinsics.dtype == extrinsics.dtype == depth_range.dtype:
+        return None
+    n = intrinsics.shape[0]
+    return torch.cat([intrinsics.reshape(-1), extrinsics.reshape(-1), depth_range.reshape(-1), intrinsics.new_zeros(n)])
+
+
+def unpack_inputs(packed: torch.Tensor, views: int) -> tuple[torch.Tensor, ...]:
+    """Views of :func:`pack_inputs`'s buffer as the network's batched inputs: intrinsics
+    [1, N, 3, 3], extrinsics [1, N, 4, 4], depth_range [1, 2], and the slots [N]."""
+    a, b, c = 9 * views, 25 * views, 25 * views + 2
+    return (packed[:a].view(1, views, 3, 3), packed[a:b].view(1, views, 4, 4), packed[b:c].view(1, 2),
+            packed[c:c + views])
 
 
 def _to_device(t: torch.Tensor, device: torch.device) -> torch.Tensor:

@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from aramvs.errors import ConfigError
-from aramvs.pipeline._infer_graph import INPUTS
+from aramvs.pipeline._infer_graph import INPUTS, pack_inputs
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher
 from aramvs.pipeline._infer_launch import camera_error
 from aramvs.pipeline._infer_outputs import reference_image
@@ -58,7 +58,9 @@ def load_item(ds, index: int, pin: bool, model=None) -> dict:
     reference image inside the padding as the uint8 [h, w, 3] that ``images/`` gets
     (:func:`~aramvs.pipeline._infer_outputs.reference_image`), and "batched", the network's
     four inputs as views with a batch dimension of 1 (each torch call the loop's thread makes
-    waits for the interpreter lock on its way back: bench/RESULTS.md, thirty-second session).
+    waits for the interpreter lock on its way back: bench/RESULTS.md, thirty-second session),
+    and on CUDA "packed", the small inputs in one page-locked buffer
+    (:func:`~aramvs.pipeline._infer_graph.pack_inputs`) for the graph runner.
     """
     if isinstance(ds.image_reader, ImageCache):
         ds.image_reader.prefetch(ds.image_paths(index))
@@ -71,4 +73,8 @@ def load_item(ds, index: int, pin: bool, model=None) -> dict:
                 for k, v in item.items()}
     if model is not None:
         item["batched"] = {k: item[k].unsqueeze(0) for k in INPUTS}
+        if pin:  # the CUDA graph's small inputs in one buffer (one copy a replay)
+            packed = pack_inputs(item["intrinsics"], item["extrinsics"], item["depth_range"])
+            if packed is not None:
+                item["packed"] = packed.pin_memory()
     return item

@@ -77,7 +77,7 @@ class InferConfig:
             per reference using it, one image at a time. 0: every reference runs the whole
             network on its views (one batch), nothing reused across references. Dropped
             when the device runs short of memory for a view. None (default):
-            :func:`default_feature_cache_mib` (1024 on the CPU, 0 on CUDA). With CUDA
+            :func:`default_feature_cache_mib` (1024). With CUDA
             graphs the budget is the graph runner's feature pool instead
             (:mod:`aramvs.pipeline._infer_pool`: the feature network's graph replayed for the
             views the pool lacks, then the rest's graph on the pool's slots). Not part of
@@ -375,17 +375,20 @@ def _feature_cache(model, ds, todo: list[int], config: InferConfig, device: torc
 
 
 def default_feature_cache_mib(device: torch.device) -> int:
-    """The feature cache of :func:`infer_scene` when ``InferConfig.feature_cache_mib`` is None.
+    """The feature cache of :func:`infer_scene` when ``InferConfig.feature_cache_mib`` is None:
+    1024 MiB.
 
-    CPU: 1024 MiB. There the feature network is a real share of a view (14 %) and the
-    maps come out the same numbers either way; 1 + 2 views at 640x512 ran 5 % faster a view,
-    1 + 4 13 % (bench/RESULTS.md). CUDA: 0. On an H200 at the DTU setting a warm view took
-    the same time with and without it (37-50 against 42-44 ms; the feature network is a few
-    milliseconds there), the peak grew from 1446 to 2330 MiB, and the 16-bit convolutions of
-    one image against seven round differently, which moved a tenth of the pixels by more
-    than one depth interval (the network's sensitivity, as TF32 against float32 does).
+    CPU: the feature network is a real share of a view (14 %) and the maps come out the same
+    numbers either way; 1 + 2 views at 640x512 ran 5 % faster a view, 1 + 4 13 % (bench/RESULTS.md).
+    CUDA: with CUDA graphs the budget is the graph runner's feature pool
+    (:mod:`aramvs.pipeline._infer_pool`); on an H100 at the DTU setting (1280x960, 1 + 6) it
+    computed 49 images' maps for 49 views instead of 343, took the device's time a view from
+    41 to 35-38 ms and the peak from 1544 to 2536 MiB (bench/RESULTS.md, thirty-third session).
+    The 16-bit convolutions of one image and of seven round differently: a tenth of the pixels
+    moved by more than one depth interval, as TF32 against float32 does, and both agree with
+    float32 equally (77.7 % within one interval).
     """
-    return 1024 if device.type == "cpu" else 0
+    return 1024
 
 
 def _check_method(model, config: InferConfig) -> None:

@@ -175,7 +175,7 @@ class TestInferFeatureCache:
         from aramvs.pipeline.infer import default_feature_cache_mib
 
         assert default_feature_cache_mib(torch.device("cpu")) == 1024
-        assert default_feature_cache_mib(torch.device("cuda")) == 0
+        assert default_feature_cache_mib(torch.device("cuda")) == 1024
 
     def test_bad_capacity(self):
         from aramvs.pipeline.infer import InferConfig

@@ -31,7 +31,7 @@ class TestGraphChoice:
         monkeypatch.setattr(graph_mod, "GraphedNetwork", lambda m, amp, dev, pool: made.append((m, amp, dev, pool)) or "g")
         ds = SimpleNamespace(view_ids=lambda i: [i, i + 1])
         cuda, cpu = torch.device("cuda"), torch.device("cpu")
-        cfg = InferConfig(amp="bf16")
+        cfg = InferConfig(amp="bf16", feature_cache_mib=0)
         assert _graphed(model, ds, [0, 1], cfg, cuda, None) == "g" and made == [(model, "bf16", cuda, None)]
         assert _graphed(model, ds, [0, 1], cfg, cpu, None) is None
         assert _graphed(model, ds, [0, 1], InferConfig(cuda_graphs=False), cuda, None) is None
@@ -42,6 +42,8 @@ class TestGraphChoice:
         assert _graphed(model, ds, [0, 1], InferConfig(feature_cache_mib=64), cuda, None) == "g"
         pool = made[-1][3]
         assert isinstance(pool, FeaturePool) and pool.budget_bytes == 64 << 20 and pool.schedule == [[0, 1], [1, 2]]
+        assert _graphed(model, ds, [0, 1], InferConfig(), cuda, None) == "g"  # by default
+        assert made[-1][3].budget_bytes == 1024 << 20
 
     def test_cli_flag(self, scene, ckpt, tmp_path, monkeypatch):
         import aramvs.pipeline.infer as infer_mod
@@ -184,7 +186,7 @@ class TestGraphedPassIsUsed:
 
             pool = None
 
-            def __call__(self, *inputs, step=None):
+            def __call__(self, *inputs, step=None, packed=None):
                 Runner.calls += 1
                 with torch.no_grad():
                     return model(*inputs, check_values=False)

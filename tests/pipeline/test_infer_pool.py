@@ -292,3 +292,55 @@ class TestPooledMapsCPU:
             assert torch.equal(got["depth"], want["depth"]) and torch.equal(got["confidence"], want["confidence"])
         assert pool.slots.computed == len({v for i in todo for v in ds.view_ids(i)})
         g.close()
+
+
+class TestPackedInputs:
+    def test_round_trip(self):
+        from aramvs.pipeline._infer_graph import pack_inputs, packed_size, unpack_inputs
+
+        K, E, r = torch.rand(3, 3, 3), torch.rand(3, 4, 4), torch.tensor([1.0, 2.0])
+        p = pack_inputs(K, E, r)
+        assert p.shape == (packed_size(3),) and p.dtype == torch.float32
+        k, e, rr, slots = unpack_inputs(p, 3)
+        assert torch.equal(k, K[None]) and torch.equal(e, E[None]) and torch.equal(rr, r[None])
+        assert torch.equal(slots, torch.zeros(3)) and slots.data_ptr() == p[-3:].data_ptr()  # views
+        assert pack_inputs(K.double(), E, r) is None
+
+    def test_the_reading_thread_packs_for_cuda(self, model_and_item, scene, monkeypatch):
+        from aramvs.data.datasets import SceneDataset
+        from aramvs.pipeline._infer_graph import unpack_inputs
+        from aramvs.pipeline._infer_read import load_item
+
+        model, _ = model_and_item
+        monkeypatch.setattr(torch.Tensor, "pin_memory", lambda self, *a: self)  # no page-locked memory here
+        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
+        item = load_item(ds, 1, True, model)
+        K, E, r, _ = unpack_inputs(item["packed"], item["intrinsics"].shape[0])
+        assert torch.equal(K, item["batched"]["intrinsics"]) and torch.equal(E, item["batched"]["extrinsics"])
+        assert torch.equal(r, item["batched"]["depth_range"])
+        assert "packed" not in load_item(ds, 1, False, model)  # the CPU: no graph runner
+
+    def test_a_pooled_replay_copies_one_buffer(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork, pack_inputs
+
+        model = _Model()
+        pool = FeaturePool(model.extract_features, TestPooledRunner.SCHEDULE, 1 << 20)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+
+        def run(step, scale=1.0):
+            images, K, E, r = _item(TestPooledRunner.SCHEDULE[step])
+            K, E = K * scale, E * scale
+            packed = pack_inputs(K[0], E[0], r[0])
+            g(images, K, E, r, step=step, packed=packed)
+            return packed
+
+        run(0)
+        packed = run(1)
+        state = next(iter(g._shapes.values()))
+        assert state.packed is not None and state.inputs["intrinsics"].data_ptr() == state.packed.data_ptr()
+        assert state.inputs["idx"].tolist() == packed[-3:].tolist()  # the slots, written into the item's buffer
+        packed = run(2, scale=2.0)
+        assert torch.equal(state.inputs["intrinsics"], 2 * torch.eye(3).expand(1, 3, 3, 3))
+        assert sorted(state.inputs["idx"].long().tolist()) == sorted(set(state.inputs["idx"].long().tolist()))
+        assert state.inputs["idx"].tolist() == packed[-3:].tolist()
+        g.close()
