@@ -79,10 +79,11 @@
 # feature pool (`--feature-cache-mib MIB`, "f": each image's features once per scene), alternating;
 # then the pool's eager pass (`--no-cuda-graphs`, "e1") and float32 with TF32 off ("r1"); the maps
 # of f1 against e1 (the same numbers expected), n1, and of both against r1.
-# PART=15 [RUNS="f1 n1 w1 f2 n2 w2 f3 n3 w3"] bash bench/gpu_round.sh SCENE   (the same session, a
-# second call): the new defaults ("f": the feature pool, the small inputs in one copy, the short
-# thread switch interval while Warp loads) against the pool off ("n", `--feature-cache-mib 0`) and
-# against the switch interval left alone ("w"), alternating; the maps of f1 against w1 and n1.
+# PART=15 [RUNS="f1 n1 f2 n2 f3 n3"] [SIZE=1280] bash bench/gpu_round.sh SCENE   (the same session):
+# the defaults ("f": the feature pool, the small inputs in one copy) against the pool off ("n",
+# `--feature-cache-mib 0`), alternating, at --max-size SIZE; the maps of f1 against n1. (Its
+# second call also ran "w", the tree of c9f6de6 with its short thread switch interval while Warp
+# loads left out; that interval was removed after it: bench/RESULTS.md.)
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 15}
@@ -408,20 +409,13 @@ elif [ "$PART" = 15 ]; then
   scene=${1:?PART=15 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  nowindow=(python3 -c "import runpy, sys
-import aramvs.ops.startup as startup
-startup.LOAD_SWITCH_INTERVAL = sys.getswitchinterval()  # the load leaves the interval as it is
-sys.argv = ['aramvs'] + sys.argv[1:]
-runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
-  for run in ${RUNS:-f1 n1 w1 f2 n2 w2 f3 n3 w3}; do
-    cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}")
-    case $run in
-      n*) cmd+=(--feature-cache-mib 0) ;;
-      w*) cmd=("${nowindow[@]}" infer "$scene" --out "$root/$run" "${INFER[@]}") ;;
-    esac
+  infer=("${INFER[@]}")
+  [ -n "${SIZE:-}" ] && infer=("${INFER[@]/#1280/$SIZE}")
+  for run in ${RUNS:-f1 n1 f2 n2 f3 n3}; do
+    cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${infer[@]}")
+    [ "${run#n}" != "$run" ] && cmd+=(--feature-cache-mib 0)
     e2e "$run" "$run" "$root/$run" "${cmd[@]}"
   done
-  agreement "$root/w1" "$root/f1"
   agreement "$root/n1" "$root/f1"
 else
   scene=${1:?PART=2 needs the scene}

@@ -7,25 +7,19 @@ the first views are read, so the first view waits for what is left of it only. T
 thread's first launch takes the same locks (:mod:`aramvs.kernels._launch`) and so waits for
 a load in progress instead of starting a second one.
 
-Warp's import is Python and the loading of its library, which hold the interpreter lock for
-most of its second. A thread that wants the lock meanwhile gets it only when the holder is
-asked to let go, after the thread switch interval (5 ms): each of the many small lock releases
-of the threads opening the scene and reading the first views (every file read, every decode)
-then costs that long. While the load runs, the interval is therefore
-:data:`LOAD_SWITCH_INTERVAL`; it is set back when the load ends.
+A shorter thread switch interval while the load runs (0.2 ms, so that the threads opening the
+scene got the interpreter lock sooner from Warp's import) moved the wait from opening the scene
+to the first view and was no faster end to end; it was removed again (bench/RESULTS.md,
+thirty-third session).
 """
 from __future__ import annotations
 
-import sys
 import threading
 
 import torch
 
 from aramvs.errors import ConfigError
 from aramvs.runtime import BACKENDS
-
-#: the thread switch interval (seconds) while Warp loads in the background
-LOAD_SWITCH_INTERVAL = 2e-4
 
 
 def load_kernels_async(backend: str, device: torch.device | str) -> threading.Thread | None:
@@ -53,26 +47,12 @@ def load_kernels_async(backend: str, device: torch.device | str) -> threading.Th
     # named here: "cuda" is this thread's current device (torchrun ranks set theirs), not
     # the new thread's default (device 0)
     name = _launch.wp_device_name(dev)
-    before = sys.getswitchinterval()
-    if before > LOAD_SWITCH_INTERVAL:
-        sys.setswitchinterval(LOAD_SWITCH_INTERVAL)
-    t = threading.Thread(target=_load, args=(name, before), name="aramvs-warp-load", daemon=True)
+    t = threading.Thread(target=_load, args=(name,), name="aramvs-warp-load", daemon=True)
     t.start()
     return t
 
 
-def _load(name: str, switch_interval: float | None = None) -> None:
-    """Load the modules on ``name``; then set the thread switch interval back to
-    ``switch_interval`` (if given, and the load's own is still in force)."""
-    try:
-        _load_modules(name)
-    finally:
-        # (the interval is held in microseconds: compared as such)
-        if switch_interval is not None and abs(sys.getswitchinterval() - LOAD_SWITCH_INTERVAL) < 1e-7:
-            sys.setswitchinterval(switch_interval)
-
-
-def _load_modules(name: str) -> None:
+def _load(name: str) -> None:
     try:
         from aramvs.kernels import _launch
 

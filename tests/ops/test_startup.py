@@ -59,39 +59,3 @@ class TestLoadKernelsAsync:
         expected = homography_warp_variance(ref, src, proj, proj.unsqueeze(1).expand(1, 2, 4, 4).contiguous(), depth,
                                             backend="torch")
         torch.testing.assert_close(out, expected)
-
-
-class TestSwitchIntervalWhileLoading:
-    def test_short_while_loading_then_set_back(self, monkeypatch):
-        from aramvs.ops import startup
-
-        seen = []
-        monkeypatch.setattr(startup, "_load_modules", lambda name: seen.append(sys.getswitchinterval()))
-        before = sys.getswitchinterval()
-        try:
-            sys.setswitchinterval(0.005)
-            t = load_kernels_async("warp", "cpu")
-            t.join(timeout=60)
-            assert seen == [pytest.approx(startup.LOAD_SWITCH_INTERVAL, abs=1e-7)] and sys.getswitchinterval() == 0.005
-            # a shorter interval of the caller's is left alone
-            sys.setswitchinterval(1e-4)
-            load_kernels_async("warp", "cpu").join(timeout=60)
-            assert seen[-1] == pytest.approx(1e-4, abs=1e-7) and sys.getswitchinterval() == pytest.approx(1e-4, abs=1e-7)
-        finally:
-            sys.setswitchinterval(before)
-
-    def test_set_back_when_the_load_fails(self, monkeypatch):
-        from aramvs.ops import startup
-
-        def boom(name):
-            raise RuntimeError("no Warp here")
-
-        monkeypatch.setattr(startup, "_load_modules", boom)
-        before = sys.getswitchinterval()
-        try:
-            sys.setswitchinterval(0.005)
-            t = load_kernels_async("warp", "cpu")
-            t.join(timeout=60)
-            assert sys.getswitchinterval() == 0.005
-        finally:
-            sys.setswitchinterval(before)
