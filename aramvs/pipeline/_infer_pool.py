@@ -52,6 +52,7 @@ class FeaturePool:
         self.slots: FeatureSlots | None = None
         self.image_shape: tuple[int, ...] | None = None
         self.disabled: str | None = None
+        self._distinct = FeatureSlots.distinct_views(self.schedule)
 
     @property
     def nbytes(self) -> int:
@@ -60,8 +61,9 @@ class FeaturePool:
 
     def serves(self, images: torch.Tensor) -> bool:
         """Whether the pool takes an item of ``images`` [1, N, 3, H, W] (its first item's size,
-        or any while it is not made yet)."""
-        if self.disabled is not None:
+        or any while it is not made yet): not where the run uses no more views than one item
+        has (nothing would be reused)."""
+        if self.disabled is not None or self._distinct <= images.shape[1]:
             return False
         return self.image_shape is None or tuple(images.shape[2:]) == self.image_shape
 
@@ -82,7 +84,7 @@ class FeaturePool:
         self.image_shape = tuple(images.shape[2:])
         n = images.shape[1]
         per_image = sum(m.numel() * m.element_size() for m in first)
-        slots = min(FeatureSlots.distinct_views(self.schedule), self.budget_bytes // per_image)
+        slots = min(self._distinct, self.budget_bytes // per_image)
         if device.type == "cuda":
             slots = min(slots, int(POOL_FREE_SHARE * torch.cuda.mem_get_info(device)[0]) // per_image)
         if slots < n + 1:

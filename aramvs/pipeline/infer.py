@@ -381,12 +381,15 @@ def default_feature_cache_mib(device: torch.device) -> int:
     CPU: the feature network is a real share of a view (14 %) and the maps come out the same
     numbers either way; 1 + 2 views at 640x512 ran 5 % faster a view, 1 + 4 13 % (bench/RESULTS.md).
     CUDA: with CUDA graphs the budget is the graph runner's feature pool
-    (:mod:`aramvs.pipeline._infer_pool`); on an H100 at the DTU setting (1280x960, 1 + 6) it
-    computed 49 images' maps for 49 views instead of 343, took the device's time a view from
-    41 to 35-38 ms and the peak from 1544 to 2536 MiB (bench/RESULTS.md, thirty-third session).
-    The 16-bit convolutions of one image and of seven round differently: a tenth of the pixels
-    moved by more than one depth interval, as TF32 against float32 does, and both agree with
-    float32 equally (77.7 % within one interval).
+    (:mod:`aramvs.pipeline._infer_pool`). At the DTU setting (1280x960, 1 + 6) it computed 49
+    images' maps for the 49 views instead of 343 and cut the device's time a warm view by a
+    quarter (H100 41 to 31-38 ms, H200 37.4 to 29 ms; 58.5 to 39-44 ms at 1600x1216, where the
+    whole command ran 110 against 120 ms a view); the peak grew from 1544 to 2536 MiB
+    (bench/RESULTS.md, thirty-third session). Without graphs the budget is the eager cache,
+    which an H100 ran as fast as the graphs without the pool (96 against 93-103 ms a view).
+    The 16-bit convolutions of one image and of seven can round differently (a tenth of the
+    pixels moved by more than one depth interval at 1280, none at 1600), as TF32 against
+    float32 does; both agree with float32 equally (77.7 % within one interval).
     """
     return 1024
 

@@ -129,6 +129,10 @@ class TestFeaturePool:
         assert "holds 2 views' maps" in pool.disabled and "one item's 2" in pool.disabled
         assert not pool.serves(imgs) and pool.maps is None
 
+    def test_a_run_of_one_item_takes_the_plain_network(self):
+        pool = self._pool(1 << 20, schedule=((0, 1),))
+        assert not pool.serves(torch.rand(1, 2, 3, 4, 6)) and pool.disabled is None
+
     def test_bad_budget(self):
         with pytest.raises(ValueError, match="budget_bytes"):
             self._pool(-1)
