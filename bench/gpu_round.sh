@@ -81,7 +81,8 @@
 # of f1 against e1 (the same numbers expected), n1, and of both against r1.
 # PART=15 [RUNS="f1 n1 f2 n2 f3 n3"] [SIZE=1280] bash bench/gpu_round.sh SCENE   (the same session):
 # the defaults ("f": the feature pool, the small inputs in one copy) against the pool off ("n",
-# `--feature-cache-mib 0`), alternating, at --max-size SIZE; the maps of f1 against n1. (Its
+# `--feature-cache-mib 0`) or with N I/O threads ("ioN_K", run K), alternating, at --max-size SIZE;
+# the maps of f1 against n1. (Its
 # second call also ran "w", the tree of c9f6de6 with its short thread switch interval while Warp
 # loads left out; that interval was removed after it: bench/RESULTS.md.)
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
@@ -414,9 +415,10 @@ elif [ "$PART" = 15 ]; then
   for run in ${RUNS:-f1 n1 f2 n2 f3 n3}; do
     cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${infer[@]}")
     [ "${run#n}" != "$run" ] && cmd+=(--feature-cache-mib 0)
+    if [ "${run#io}" != "$run" ]; then t=${run#io}; cmd+=(--io-threads "${t%_*}"); fi  # ioN_K: N I/O threads
     e2e "$run" "$run" "$root/$run" "${cmd[@]}"
   done
-  agreement "$root/n1" "$root/f1"
+  [ -d "$root/n1" ] && agreement "$root/n1" "$root/f1"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
