@@ -38,12 +38,7 @@ class FeatureCache:
         self._extract = extract
         self._schedule = [list(v) for v in schedule]
         self.capacity_bytes = int(capacity_bytes)
-        self._uses: dict[int, list[int]] = {}
-        for step, views in enumerate(self._schedule):
-            for v in views:
-                uses = self._uses.setdefault(v, [])
-                if not uses or uses[-1] != step:
-                    uses.append(step)
+        self._uses = _uses(self._schedule)
         self._held: dict[int, list[torch.Tensor]] = {}
         self._step = 0
         self.computed = self.reused = 0
@@ -91,10 +86,7 @@ class FeatureCache:
         return out
 
     def _next_use(self, v: int, step: int) -> int | None:
-        for s in self._uses.get(v, ()):
-            if s > step:
-                return s
-        return None
+        return _next_use(self._uses, v, step)
 
     def _evict(self, step: int) -> None:
         """Keep only views used after ``step``, at most ``capacity_bytes`` of them (the soonest
@@ -107,6 +99,25 @@ class FeatureCache:
             if total <= self.capacity_bytes:
                 break
             total -= _nbytes(self._held.pop(v))
+
+
+def _uses(schedule: list[list[int]]) -> dict[int, list[int]]:
+    """The steps that use each view, ascending."""
+    uses: dict[int, list[int]] = {}
+    for step, views in enumerate(schedule):
+        for v in views:
+            steps = uses.setdefault(v, [])
+            if not steps or steps[-1] != step:
+                steps.append(step)
+    return uses
+
+
+def _next_use(uses: dict[int, list[int]], v: int, step: int) -> int | None:
+    """The first step after ``step`` that uses view ``v`` (None: none)."""
+    for s in uses.get(v, ()):
+        if s > step:
+            return s
+    return None
 
 
 def _nbytes(maps: list[torch.Tensor]) -> int:
@@ -136,12 +147,7 @@ class FeatureSlots:
         if slots < most:
             raise ValueError(f"FeatureSlots: {slots} slots cannot hold an item of {most} views")
         self.slots = int(slots)
-        self._uses: dict[int, list[int]] = {}
-        for step, views in enumerate(self._schedule):
-            for v in views:
-                uses = self._uses.setdefault(v, [])
-                if not uses or uses[-1] != step:
-                    uses.append(step)
+        self._uses = _uses(self._schedule)
         self._slot_of: dict[int, int] = {}
         self._free = list(range(self.slots - 1, -1, -1))  # popped from the end: slot 0 first
         self._step = 0
@@ -190,7 +196,4 @@ class FeatureSlots:
         return self._slot_of.pop(victim)
 
     def _next_use(self, v: int, step: int) -> int | None:
-        for s in self._uses.get(v, ()):
-            if s > step:
-                return s
-        return None
+        return _next_use(self._uses, v, step)

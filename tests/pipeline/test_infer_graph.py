@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _pipelinefixtures import output_files as _files
+from _pipelinefixtures import fake_cuda_graphs, output_files as _files
 
 
 class TestGraphChoice:
@@ -201,26 +201,6 @@ class TestGraphedPassIsUsed:
         assert Runner.calls == 6 and Runner.closed and t["graph_replays"] == 0
 
 
-class _FakeStream:
-    def __init__(self, device=None):
-        self.cuda_stream = 4242
-        self.waits = 0
-
-    def wait_stream(self, other):
-        self.waits += 1
-
-    def synchronize(self):
-        pass
-
-
-class _FakeGraph:
-    def __init__(self):
-        self.replays = 0
-
-    def replay(self):
-        self.replays += 1
-
-
 class TestGraphedNetworkFlow:
     """GraphedNetwork's steps per input shape (eager, capture, replays; the fallback), with
     torch.cuda's stream and graph calls stood in for on the CPU: the order of calls, not the
@@ -228,36 +208,7 @@ class TestGraphedNetworkFlow:
 
     @pytest.fixture
     def fake_cuda(self, monkeypatch):
-        from contextlib import contextmanager, nullcontext
-
-        import aramvs.pipeline._infer_graph as graph_mod
-
-        state = {"capture_error": None, "captures": 0, "to_device": 0, "peak": 123}
-
-        def to_device(t, device):  # the host inputs of the eager and captured passes
-            state["to_device"] += 1
-            return t.clone()
-
-        monkeypatch.setattr(graph_mod, "_to_device", to_device)
-        stream = _FakeStream()
-
-        @contextmanager
-        def graph(g, stream=None, capture_error_mode="global"):
-            assert capture_error_mode == "thread_local"
-            state["captures"] += 1
-            if state["capture_error"] is not None:
-                raise state["capture_error"]
-            yield
-
-        monkeypatch.setattr(torch.cuda, "Stream", lambda device=None: stream)
-        monkeypatch.setattr(torch.cuda, "current_stream", lambda device=None: stream)
-        monkeypatch.setattr(torch.cuda, "stream", lambda s: nullcontext())
-        monkeypatch.setattr(torch.cuda, "CUDAGraph", _FakeGraph)
-        monkeypatch.setattr(torch.cuda, "graph", graph)
-        monkeypatch.setattr(torch.cuda, "reset_peak_memory_stats", lambda device=None: None)
-        monkeypatch.setattr(torch.cuda, "max_memory_allocated", lambda device=None: state["peak"])
-        monkeypatch.setattr(torch.Tensor, "record_stream", lambda self, s: None)
-        return state
+        return fake_cuda_graphs(monkeypatch)
 
     @staticmethod
     def _model():

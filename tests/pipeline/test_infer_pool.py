@@ -9,6 +9,8 @@ import random
 import pytest
 import torch
 
+from _pipelinefixtures import fake_cuda_graphs
+
 from aramvs.pipeline._infer_features import FeatureCache, FeatureSlots
 from aramvs.pipeline._infer_pool import FeaturePool
 
@@ -138,53 +140,9 @@ class TestFeaturePool:
             self._pool(-1)
 
 
-class _FakeStream:
-    def __init__(self, device=None):
-        self.cuda_stream = 4343
-        self.waits = 0
-
-    def wait_stream(self, other):
-        self.waits += 1
-
-    def synchronize(self):
-        pass
-
-
-class _FakeGraph:
-    def __init__(self):
-        self.replays = 0
-
-    def replay(self):
-        self.replays += 1
-
-
 @pytest.fixture
 def fake_cuda(monkeypatch):
-    """torch.cuda's stream, graph and memory calls stood in for: a capture runs its body
-    once (as the eager pass would), a replay only counts."""
-    from contextlib import contextmanager, nullcontext
-
-    import aramvs.pipeline._infer_graph as graph_mod
-
-    state = {"captures": 0}
-    monkeypatch.setattr(graph_mod, "_to_device", lambda t, device: t.clone())
-
-    @contextmanager
-    def graph(g, stream=None, capture_error_mode="global"):
-        state["captures"] += 1
-        yield
-
-    stream = _FakeStream()
-    monkeypatch.setattr(torch.cuda, "Stream", lambda device=None: stream)
-    monkeypatch.setattr(torch.cuda, "current_stream", lambda device=None: stream)
-    monkeypatch.setattr(torch.cuda, "stream", lambda s: nullcontext())
-    monkeypatch.setattr(torch.cuda, "CUDAGraph", _FakeGraph)
-    monkeypatch.setattr(torch.cuda, "graph", graph)
-    monkeypatch.setattr(torch.cuda, "reset_peak_memory_stats", lambda device=None: None)
-    monkeypatch.setattr(torch.cuda, "max_memory_allocated", lambda device=None: 7)
-    monkeypatch.setattr(torch.Tensor, "record_stream", lambda self, s: None)
-    monkeypatch.setattr(torch.Tensor, "pin_memory", lambda self, *a: self)
-    return state
+    return fake_cuda_graphs(monkeypatch)
 
 
 class _Model:
