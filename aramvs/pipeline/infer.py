@@ -352,10 +352,8 @@ def _graphed(model, ds, todo: list[int], config: InferConfig, device: torch.devi
     from aramvs.pipeline._infer_graph import GraphedNetwork
     from aramvs.pipeline._infer_pool import FeaturePool
 
-    mib = config.feature_cache_mib if config.feature_cache_mib is not None else default_feature_cache_mib(device)
-    pool = None
-    if mib and hasattr(model, "extract_features"):
-        pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], mib << 20)
+    budget = _feature_budget(model, config, device)
+    pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
     return GraphedNetwork(model, config.amp, device, pool)
 
 
@@ -368,10 +366,15 @@ def _views_in_flight(device: torch.device) -> int:
 
 def _feature_cache(model, ds, todo: list[int], config: InferConfig, device: torch.device) -> FeatureCache | None:
     """The feature cache of this run's items (None: off, or a method without features)."""
+    budget = _feature_budget(model, config, device)
+    return FeatureCache(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
+
+
+def _feature_budget(model, config: InferConfig, device: torch.device) -> int:
+    """Bytes the feature cache (or the graph runner's feature pool) may hold: 0 when it is off
+    or the method has no feature network (the plane sweep)."""
     mib = config.feature_cache_mib if config.feature_cache_mib is not None else default_feature_cache_mib(device)
-    if not mib or not hasattr(model, "extract_features"):
-        return None
-    return FeatureCache(model.extract_features, [ds.view_ids(i) for i in todo], mib << 20)
+    return mib << 20 if mib and hasattr(model, "extract_features") else 0
 
 
 def default_feature_cache_mib(device: torch.device) -> int:
