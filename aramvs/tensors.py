@@ -1,17 +1,22 @@
 """Input plumbing for array arguments: numpy or torch in, torch on one device (or numpy out).
 
 Shared by the metrics (``aramvs.eval``) and the renders (``aramvs.viz``), so it lives below
-both.
+both. torch is imported where a function needs it, not with the module: the writer processes
+of ``aramvs infer`` colour-map and write maps with numpy alone, without torch's import
+(:mod:`aramvs.pipeline._infer_procs`).
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
-import torch
 
 
 def as_tensor(x, name: str, *, device: torch.device | None = None,
               dtype: torch.dtype | None = None) -> torch.Tensor:
     """numpy array / torch tensor / nested list -> torch tensor (no copy where possible)."""
+    import torch
+
     if isinstance(x, torch.Tensor):
         t = x.detach()
     elif isinstance(x, np.ndarray):
@@ -31,11 +36,15 @@ def as_tensor(x, name: str, *, device: torch.device | None = None,
 
 def float_dtype(*ts: torch.Tensor) -> torch.dtype:
     """float64 if any input is float64, else float32 (integers and halves are promoted)."""
+    import torch
+
     return torch.float64 if any(t.dtype == torch.float64 for t in ts) else torch.float32
 
 
 def to_numpy(x, name: str) -> np.ndarray:
-    """torch tensor (any device) or array-like -> numpy array."""
-    if isinstance(x, torch.Tensor):
+    """torch tensor (any device) or array-like -> numpy array (torch is not imported for it:
+    without torch loaded, ``x`` is no tensor)."""
+    torch = sys.modules.get("torch")
+    if torch is not None and isinstance(x, torch.Tensor):
         return x.detach().cpu().numpy()
     return np.asarray(x)

@@ -85,9 +85,14 @@
 # the maps of f1 against n1. (Its
 # second call also ran "w", the tree of c9f6de6 with its short thread switch interval while Warp
 # loads left out; that interval was removed after it: bench/RESULTS.md.)
+# PART=16 [RUNS="p1 t1 p2 t2 p3 t3"] [SPLIT=1] bash bench/gpu_round.sh SCENE   (thirty-fourth session):
+# first the depth regression's backward split (bench/regression_bwd_split.py: torch, Warp through
+# autograd, Warp called directly, a Python and a C++ autograd node); then `aramvs infer` Warp bf16
+# 1280 end to end, the defaults ("p": writer processes) against the writer threads ("t",
+# `--write-processes 0`) or N processes ("pN_K", run K), alternating; the files of p1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 11 or 13 to 15}
+NAME=round${PART:?PART=1 to 11 or 13 to 16}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -419,6 +424,23 @@ elif [ "$PART" = 15 ]; then
     e2e "$run" "$run" "$root/$run" "${cmd[@]}"
   done
   [ -d "$root/n1" ] && agreement "$root/n1" "$root/f1"
+elif [ "$PART" = 16 ]; then
+  scene=${1:?PART=16 needs the scene}
+  { echo "cores $(nproc), $(python3 --version 2>&1), opencv $(python3 -c 'import cv2; print(cv2.__version__)' 2>&1)";
+    df -h /dev/shm | tail -1; } | tee -a "$sum"
+  if [ "${SPLIT:-1}" = 1 ]; then
+    step 120 "regression split" python3 -m bench.regression_bwd_split --json "$out/regression_split.json"
+    sed -n "/^=== regression split/,\$p" "$log" | grep -E '^\|' >> "$sum"
+  fi
+  root=$(mktemp -d /tmp/e2e.XXXXXX)
+  step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  for run in ${RUNS:-p1 t1 p2 t2 p3 t3}; do
+    cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}")
+    [ "${run#t}" != "$run" ] && cmd+=(--write-processes 0)
+    case $run in p*_*) n=${run#p}; cmd+=(--write-processes "${n%_*}") ;; esac  # pN_K: N processes
+    e2e "$run" "$run" "$root/$run" "${cmd[@]}"
+  done
+  [ -d "$root/t1" ] && [ -d "$root/p1" ] && agreement "$root/t1" "$root/p1"
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

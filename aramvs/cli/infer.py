@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="threads writing finished views while the next runs, and as many (at most 8) reading ahead; "
                         "0: read, compute and write one after the other (default: all cores but two, 2 to 14, "
                         "on CUDA; 0 on the CPU)")
+    p.add_argument("--write-processes", type=int, default=None,
+                   help="processes writing the finished views instead of the writer threads (their encoding off the "
+                        "loop's interpreter lock; the arrays in shared memory); 0: the threads (default: all cores but "
+                        "four, 2 to 12, on CUDA machines of 6 cores or more; 0 on the CPU)")
     p.add_argument("--feature-cache-mib", type=int, default=None,
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "
@@ -121,7 +125,9 @@ def timing_line(t: dict) -> str:
     other = t["total"] - t["setup"] - t["read_wait"] - t["network"] - t["write_wait"] - t["drain"]
     split = ""
     if "setup_scene" in t and "setup_model" in t:
-        split = f" (scene and folder {t['setup_scene']:.2f} s, model to the device {t['setup_model']:.2f} s)"
+        writers = f"writer processes started {t['setup_writers']:.2f} s, " if t.get("setup_writers", 0) >= 0.005 else ""
+        split = (f" ({writers}scene and folder {t['setup_scene'] - t.get('setup_writers', 0.0):.2f} s, "
+                 f"model to the device {t['setup_model']:.2f} s)")
     feats = ""
     if "features_computed" in t:
         n = t["features_computed"] + t["features_reused"]
@@ -149,6 +155,7 @@ def run(args) -> int:
     cfg = InferConfig(num_src=args.num_src, max_size=args.max_size, confidence=args.confidence,
                       previews=not args.no_previews, amp=args.amp, views=parse_views(args.views),
                       io_threads=args.io_threads, feature_cache_mib=args.feature_cache_mib,
+                      write_processes=args.write_processes,
                       cuda_graphs=not args.no_cuda_graphs)
     t0 = time.perf_counter()
     timings: dict = {}

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict, deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import BrokenExecutor, Future, ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -180,15 +181,32 @@ class Writer:
     one); ``job`` does not run if one of them fails. ``done()`` runs in the calling thread
     once the view's jobs have finished (in submission order), e.g. to log the view.
     ``threads = 0`` runs each view's jobs at once in the calling thread, in order.
+
+    With ``processes`` (:class:`aramvs.pipeline._infer_procs.WriterProcesses`) the jobs run in
+    those processes instead of threads (they must then be picklable); the ``arrays`` a view's
+    jobs read (:meth:`arrays`) are handed back to it once they are done. The processes stay
+    the caller's to close.
     """
 
-    def __init__(self, threads: int, depth: int):
-        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="aramvs-write") if threads > 0 else None
+    def __init__(self, threads: int, depth: int, processes=None):
+        self._procs = processes
+        if processes is not None:
+            self._pool = processes.executor
+        else:
+            self._pool = ThreadPoolExecutor(threads, thread_name_prefix="aramvs-write") if threads > 0 else None
         self._depth = max(1, int(depth))
         self._pending: deque[tuple[int, Future, Callable[[], None]]] = deque()
 
+    def arrays(self, shapes, small):
+        """Writable arrays for a view's jobs to read (``alloc`` of
+        :func:`aramvs.pipeline._infer_outputs.view_arrays`): in the processes' shared memory,
+        or None (new arrays) without processes or where none is left."""
+        return self._procs.arrays(shapes, small) if self._procs is not None else None
+
     def submit(self, view: int, job: Callable[[], None], done: Callable[[], None],
-               before: tuple[Callable[[], None], ...] = ()) -> None:
+               before: tuple[Callable[[], None], ...] = (), arrays=None) -> None:
+        if self._procs is not None and arrays is not None:
+            done = _then(done, partial(self._procs.release, arrays))
         if self._pool is None:
             try:
                 for part in before:
@@ -212,11 +230,10 @@ class Writer:
         lock = threading.Lock()
         state = {"left": len(before), "failure": None}
 
-        def run_job():
-            try:
-                job()
-            except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
-                result.set_exception(e)
+        def job_done(fut: Future) -> None:  # the job's outcome is the chain's
+            exc = fut.exception() if not fut.cancelled() else RuntimeError("write cancelled")
+            if exc is not None:
+                result.set_exception(exc)
             else:
                 result.set_result(None)
 
@@ -232,7 +249,8 @@ class Writer:
                 result.set_exception(state["failure"])
                 return
             try:
-                self._pool.submit(run_job)
+                # the job itself, not a wrapper of it: a process pool pickles what it runs
+                self._pool.submit(job).add_done_callback(job_done)
             except RuntimeError as e:  # the pool is shutting down (cleanup after another error)
                 result.set_exception(e)
 
@@ -244,7 +262,7 @@ class Writer:
         view, fut, done = self._pending.popleft()
         try:
             fut.result()
-        except OSError as e:
+        except (OSError, BrokenExecutor) as e:  # BrokenExecutor: a writer process died
             raise WriteError(view, e) from e
         done()
 
@@ -265,5 +283,12 @@ class Writer:
             except BaseException:  # noqa: BLE001 - cleanup: the first error is already on its way
                 pass
         self._pending.clear()
-        if self._pool is not None:
+        if self._pool is not None and self._procs is None:
             self._pool.shutdown(wait=True)
+
+
+def _then(first: Callable[[], None], second: Callable[[], None]) -> Callable[[], None]:
+    def both():
+        first()
+        second()
+    return both

@@ -83,6 +83,11 @@ class InferConfig:
             views the pool lacks, then the rest's graph on the pool's slots). Not part of
             the output folder's fingerprint: the maps are the same on the CPU; on CUDA
             16-bit convolutions of one image and of seven round differently.
+        write_processes: processes that write the finished views instead of the writer
+            threads (:mod:`aramvs.pipeline._infer_procs`: the files' encoding then runs off
+            the loop's interpreter lock, the arrays handed over in shared memory); 0: the
+            threads. None (default): :func:`default_write_processes`. No processes where
+            ``io_threads`` is 0. The files are the same either way.
         cuda_graphs: on CUDA, replay the network's pass from a CUDA graph captured at the
             second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
             launch a view instead of hundreds of kernels. Used for the network without
@@ -99,6 +104,7 @@ class InferConfig:
     io_threads: int | None = None
     image_cache_mib: int = 1024
     feature_cache_mib: int | None = None
+    write_processes: int | None = None
     cuda_graphs: bool = True
 
     def __post_init__(self):
@@ -118,6 +124,10 @@ class InferConfig:
                 isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int)
                 or self.feature_cache_mib < 0):
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
+        if self.write_processes is not None and (
+                isinstance(self.write_processes, bool) or not isinstance(self.write_processes, int)
+                or self.write_processes < 0):
+            raise ConfigError(f"infer: write_processes must be an integer >= 0, got {self.write_processes!r}")
         if not isinstance(self.cuda_graphs, bool):
             raise ConfigError(f"infer: cuda_graphs must be True or False, got {self.cuda_graphs!r}")
         if not 0 < self.memory_fraction <= 1:
@@ -200,9 +210,24 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         peak_mb, size.
     """
     t_start = time.perf_counter()
-    clock = {"read_wait": 0.0, "network": 0.0, "network_device": 0.0, "device_wait": 0.0, "write_wait": 0.0,
-             "drain": 0.0}
     device = torch.device(device)
+    threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
+    # started first, so that the processes' start overlaps the set-up
+    procs = _writer_processes(config, device, threads)
+    try:
+        return _run_scene(scene_dir, model, out_dir, config, device, rank, world_size, progress, model_id, timings,
+                          on_view, threads, procs, t_start)
+    finally:
+        if procs is not None:
+            procs.close()
+
+
+def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.device, rank: int, world_size: int,
+               progress: bool, model_id, timings, on_view, threads: int, procs, t_start: float) -> list[dict]:
+    """:func:`infer_scene`'s work from ``t_start``, its I/O threads and writer processes (or
+    None) chosen and started."""
+    clock = {"read_wait": 0.0, "network": 0.0, "network_device": 0.0, "device_wait": 0.0, "write_wait": 0.0,
+             "drain": 0.0, "setup_writers": time.perf_counter() - t_start}
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
     # Warp's import and kernel loading overlap with opening the scene and the first reads.
@@ -224,7 +249,6 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
             todo.append(i)
     pin = device.type == "cuda"
     ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
-    threads = config.io_threads if config.io_threads is not None else default_io_threads(device)
     readers = min(threads, MAX_READERS)
     ds.image_reader.start_decoders(readers)
     # the first reads start before the model goes to the device (on CUDA with the context's
@@ -244,7 +268,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
     if bar is not None and len(todo) < len(indices):
         bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
-    writer = Writer(threads, depth=2 * threads)
+    writer = Writer(threads, depth=_write_depth(threads, procs), processes=procs)
     graphed = _graphed(model, ds, todo, config, device, on_view)
     features = _feature_cache(model, ds, todo, config, device) if graphed is None else None
     guard = MemoryGuard(model, device, config.memory_fraction)
@@ -261,7 +285,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         clock["device_wait"] += waited
         clock["network"] += launched.host_seconds + waited
         clock["network_device"] += secs
-        arrays = view_arrays(item, ds.plan(i), launched.maps)
+        arrays = view_arrays(item, ds.plan(i), launched.maps, alloc=writer.arrays)
         if on_view is not None:
             on_view(vid, launched.outputs, ds.plan(i).valid_window)
         launched.outputs = None
@@ -273,7 +297,7 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         records[i] = rec
         t_submit = time.perf_counter()
         first, last = view_writes(out, vid, arrays, scene.views[vid].camera, config)
-        writer.submit(vid, last, partial(log_record, log, rec), before=first)
+        writer.submit(vid, last, partial(log_record, log, rec), before=first, arrays=arrays)
         clock["write_wait"] += time.perf_counter() - t_submit
         if bar is not None:
             bar.update(1)
@@ -355,6 +379,26 @@ def _graphed(model, ds, todo: list[int], config: InferConfig, device: torch.devi
     budget = _feature_budget(model, config, device)
     pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
     return GraphedNetwork(model, config.amp, device, pool)
+
+
+def _writer_processes(config: InferConfig, device: torch.device, threads: int):
+    """The run's writer processes, started (:class:`aramvs.pipeline._infer_procs.WriterProcesses`),
+    or None: off, or no I/O threads (everything in the calling thread)."""
+    n = config.write_processes if config.write_processes is not None else default_write_processes(device)
+    if not n or not threads:
+        return None
+    from aramvs.pipeline._infer_procs import WriterProcesses
+
+    return WriterProcesses(n, views=_write_depth(threads, n))
+
+
+def _write_depth(threads: int, procs) -> int:
+    """Views the writers may have queued: twice the threads, or the processes (each view's
+    arrays wait in a shared-memory block meanwhile)."""
+    if procs is None:
+        return 2 * threads
+    n = procs if isinstance(procs, int) else procs.processes
+    return max(2, n)
 
 
 def _views_in_flight(device: torch.device) -> int:
@@ -460,6 +504,20 @@ def default_io_threads(device: torch.device, cpu_count: int | None = None) -> in
         return 0
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
     return max(2, min(14, n - 2))
+
+
+def default_write_processes(device: torch.device, cpu_count: int | None = None) -> int:
+    """Writer processes of :func:`infer_scene` when ``InferConfig.write_processes`` is None.
+
+    CUDA: all the machine's cores but four (for the loop, its readers and the driver), 2 to 12,
+    on machines of at least 6 cores; else 0 (threads). A view's files are about 237 ms of
+    CPU at 1280x960 and the device finishes a view every 28-35 ms, so eight or more cores'
+    worth of writing keeps up. CPU: 0 (the network uses every core).
+    """
+    if device.type != "cuda":
+        return 0
+    n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
+    return max(2, min(12, n - 4)) if n >= 6 else 0
 
 
 def summary_table(records: list[dict]) -> str:

@@ -403,7 +403,7 @@ class TestInferIOThreads:
         t: dict = {}
         recs = infer_scene(scene, model, tmp_path / "o", InferConfig(num_src=2, io_threads=threads, previews=False),
                            progress=False, timings=t)
-        assert set(t) == {"setup", "setup_scene", "setup_model", "read_wait", "network", "network_device",
+        assert set(t) == {"setup", "setup_writers", "setup_scene", "setup_model", "read_wait", "network", "network_device",
                           "device_wait", "write_wait", "drain", "total", "features_computed", "features_reused"}
         assert all(v >= 0 for v in t.values())
         assert t["setup_scene"] + t["setup_model"] <= t["setup"] + 1e-9
