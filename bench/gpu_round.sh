@@ -85,9 +85,10 @@
 # the maps of f1 against n1. (Its
 # second call also ran "w", the tree of c9f6de6 with its short thread switch interval while Warp
 # loads left out; that interval was removed after it: bench/RESULTS.md.)
-# PART=16 [RUNS="p1 t1 p2 t2 p3 t3"] [SPLIT=1] bash bench/gpu_round.sh SCENE   (thirty-fourth session):
-# first the depth regression's backward split (bench/regression_bwd_split.py: torch, Warp through
-# autograd, Warp called directly, a Python and a C++ autograd node); then `aramvs infer` Warp bf16
+# PART=16 [RUNS="p1 t1 p2 t2 p3 t3"] [SPLIT=1] [OPS=0] bash bench/gpu_round.sh SCENE   (thirty-fourth
+# session): first the depth regression's backward split (bench/regression_bwd_split.py: torch, Warp
+# through autograd, Warp called directly, a Python and a C++ autograd node), with OPS=1 the small
+# ops' table (ADIA and the regression, every DTU and training case); then `aramvs infer` Warp bf16
 # 1280 end to end, the defaults ("p": writer processes) against the writer threads ("t",
 # `--write-processes 0`) or N processes ("pN_K", run K), alternating; the files of p1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
@@ -432,6 +433,7 @@ elif [ "$PART" = 16 ]; then
     step 120 "regression split" python3 -m bench.regression_bwd_split --json "$out/regression_split.json"
     sed -n "/^=== regression split/,\$p" "$log" | grep -E '^\|' >> "$sum"
   fi
+  [ "${OPS:-0}" = 1 ] && small new "$PYTHONPATH"
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
   for run in ${RUNS:-p1 t1 p2 t2 p3 t3}; do

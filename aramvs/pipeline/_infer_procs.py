@@ -15,10 +15,14 @@ one block (:class:`SharedBlocks`), and each job gets the block's name and layout
 pieces, each one a wait for the lock. A block is used again once its view's files are
 written. Where shared memory runs short, the view's arrays go pickled instead.
 
-The processes start with ``spawn`` (the loop's process holds a CUDA context and threads, which
-``fork`` does not copy safely) at the top of the run, so their start (numpy, OpenCV and the
-writing modules imported, not torch) overlaps the set-up. They ignore SIGINT: on Ctrl-C the
-loop's process stops them after the views in flight are written, as it does its threads.
+The processes are not forked from the loop's process (it holds a CUDA context and threads, which
+``fork`` does not copy safely). Where the platform has it, a fork server (one fresh interpreter
+that imports numpy, OpenCV and the writing modules once, :data:`PRELOAD`) forks them; else each
+is spawned and imports those itself. Twelve spawned processes importing them at the top of the
+run slowed its set-up by 0.3-0.5 s on a 16-core H100 machine (bench/RESULTS.md, thirty-fourth
+session). They start from a thread of their own, so the set-up does not wait for them. They
+ignore SIGINT: on Ctrl-C the loop's process stops them after the views in flight are written,
+as it does its threads.
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing.shared_memory import SharedMemory
 from typing import Iterator, Mapping
@@ -38,6 +43,9 @@ ALIGN = 64
 # often small in containers)
 SHM_RESERVE = 64 << 20
 SHM_DIR = "/dev/shm"
+# what the fork server imports once for every writer process it forks
+PRELOAD = ("numpy", "cv2", "aramvs.data.cams", "aramvs.data.pfm", "aramvs.viz.colormap",
+           "aramvs.pipeline._infer_outputs", "aramvs.pipeline._infer_procs")
 
 
 class SharedArrays(Mapping):
@@ -175,27 +183,53 @@ def _ready() -> int:
     return os.getpid()
 
 
+def start_context():
+    """The processes' start method: the fork server where the platform has one (its modules
+    preloaded, :data:`PRELOAD`; a fork server already running is used as it is), else spawn."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(list(PRELOAD))
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
 class WriterProcesses:
-    """``processes`` writer processes (started now, in the background) and the shared-memory
-    blocks of the views they write.
+    """``processes`` writer processes (started now, from a thread of their own) and the
+    shared-memory blocks of the views they write.
 
     Args:
         processes: how many (>= 1).
         views: views whose arrays may wait in blocks at once (the writers' queue depth and
             one more); the blocks are sized at the first view (:class:`SharedBlocks`).
+        context: the multiprocessing context (default :func:`start_context`).
     """
 
-    def __init__(self, processes: int, views: int):
+    def __init__(self, processes: int, views: int, context=None):
         if processes < 1:
             raise ValueError(f"processes must be >= 1, got {processes}")
         self.processes = int(processes)
         self.views = max(1, int(views))
-        self.executor = ProcessPoolExecutor(self.processes, mp_context=multiprocessing.get_context("spawn"),
+        self.executor = ProcessPoolExecutor(self.processes, mp_context=context or start_context(),
                                             initializer=_init_worker)
-        # a task each, so that every process starts now (the pool starts them on demand)
-        self.started: list[Future] = [self.executor.submit(_ready) for _ in range(self.processes)]
         self.blocks: SharedBlocks | None = None
         self._closed = False
+        # a task each, so that every process starts now (the pool starts them on demand, each
+        # submit waiting for its process's start)
+        self.started: list[Future] = []
+        self._starter = threading.Thread(target=self._start_all, name="aramvs-writer-start", daemon=True)
+        self._starter.start()
+
+    def _start_all(self) -> None:
+        try:
+            for _ in range(self.processes):
+                self.started.append(self.executor.submit(_ready))
+        except RuntimeError:  # closed meanwhile
+            pass
+
+    def ready(self, timeout: float | None = None) -> list[int]:
+        """Wait until every process has started; their pids."""
+        self._starter.join(timeout)
+        return [f.result(timeout) for f in self.started]
 
     def arrays(self, shapes: Mapping[str, tuple[tuple, np.dtype]], small: Mapping) -> SharedArrays | None:
         """A view's arrays in shared memory (:meth:`SharedBlocks.arrays`); the blocks' limit is
@@ -217,6 +251,7 @@ class WriterProcesses:
         if self._closed:
             return
         self._closed = True
+        self._starter.join()
         self.executor.shutdown(wait=wait)
         if self.blocks is not None:
             self.blocks.close()

@@ -150,8 +150,8 @@ CONFIG = SimpleNamespace(previews=True)
 
 class TestWriterProcesses:
     def test_they_start_at_once_without_torch(self, procs):
+        pids = set(procs.ready(timeout=120))
         assert len(multiprocessing.active_children()) == 2  # both started, before any job
-        pids = {f.result(timeout=120) for f in procs.started}
         assert pids and os.getpid() not in pids
         loaded = procs.executor.submit(partial(eval, "'torch' in __import__('sys').modules")).result(timeout=60)
         assert loaded is False
