@@ -135,8 +135,14 @@ def main(argv=None) -> int:
         reused = np.empty((len(imgs), 3) + tuple(plan.out_hw), np.float32)
         rows.append(("reading thread: stack the images, then copy them to pin them (before)",
                      _median_ms(lambda: torch.from_numpy(plan.stack_chw(imgs)).clone(), 9)))
-        rows.append(("reading thread: stack the images into a cached (pinned) buffer (now)",
+        rows.append(("reading thread: stack the images into a cached (pinned) buffer (before)",
                      _median_ms(lambda: plan.stack_chw(imgs, out=reused), 9)))
+        # now the image cache holds them resized (each image resized once, on a decoder thread)
+        resized = [plan.resized(im) for im in imgs]
+        rows.append(("reading thread: stack the cached resized images into a cached (pinned) buffer (now)",
+                     _median_ms(lambda: plan.stack_chw(resized, out=reused, resized=True), 9)))
+        rows.append(("decoder thread: one image's resize (once per image now, once per use before)",
+                     _median_ms(lambda: plan.resized(imgs[0]), 9)))
         for workers in [int(x) for x in args.readers.split(",") if x.strip()]:
             rows.append((f"read every reference through the image cache, {workers} reader thread(s) "
                          f"(all {len(ds)} views)", _read_all_ms(args, workers)))

@@ -90,7 +90,8 @@
 # through autograd, Warp called directly, a Python and a C++ autograd node), with OPS=1 the small
 # ops' table (ADIA and the regression, every DTU and training case); then `aramvs infer` Warp bf16
 # 1280 end to end, the defaults ("p": writer processes) against the writer threads ("t",
-# `--write-processes 0`) or N processes ("pN_K", run K), alternating; the files of p1 against t1.
+# `--write-processes 0`) or N processes ("pN_K", run K), or with OVERLAY=DIR (bench/make_overlay.sh)
+# that tree's files with the writer threads ("o"), alternating; the files of p1 against t1 (and o1).
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 16}
@@ -436,12 +437,18 @@ elif [ "$PART" = 16 ]; then
   [ "${OPS:-0}" = 1 ] && small new "$PYTHONPATH"
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+  if [ -n "${OVERLAY:-}" ]; then  # "o" runs: the overlay's files laid over a copy of this tree
+    rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$OVERLAY"/. /tmp/old/
+  fi
   for run in ${RUNS:-p1 t1 p2 t2 p3 t3}; do
     cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}")
+    pp=$PYTHONPATH
     [ "${run#t}" != "$run" ] && cmd+=(--write-processes 0)
+    [ "${run#o}" != "$run" ] && { pp=/tmp/site:/tmp/old; cmd+=(--write-processes 0); }  # the overlay, threads
     case $run in p*_*) n=${run#p}; cmd+=(--write-processes "${n%_*}") ;; esac  # pN_K: N processes
-    e2e "$run" "$run" "$root/$run" "${cmd[@]}"
+    PYTHONPATH=$pp e2e "$run" "$run" "$root/$run" "${cmd[@]}"
   done
+  [ -d "$root/o1" ] && [ -d "$root/t1" ] && agreement "$root/o1" "$root/t1"
   [ -d "$root/t1" ] && [ -d "$root/p1" ] && agreement "$root/t1" "$root/p1"
 else
   scene=${1:?PART=2 needs the scene}

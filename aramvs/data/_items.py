@@ -104,7 +104,7 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
                depth_range: tuple[float, float], *, view_id: int, scene: str, plan_kw: dict,
                depth: np.ndarray | None = None, mask: np.ndarray | None = None,
                plan: ImagePlan | None = None, read: Callable[[Path], np.ndarray] | None = None,
-               pin_images: bool = False) -> dict:
+               pin_images: bool = False, resized: bool = False) -> dict:
     """The data-set item (see the project brief): reference first, then the sources.
 
     ``depth`` and ``mask`` are at the image's resolution before the plan; the item's
@@ -113,21 +113,33 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
     ``read`` reads one image (default :func:`~aramvs.data.images.read_image`). With
     ``pin_images`` the images are stacked straight into page-locked memory (CUDA: the copy
     to the device then overlaps, and no second copy of them is made to pin them).
+    ``resized``: ``read`` gives the images already through ``plan``'s resize
+    (:func:`~aramvs.data.images.read_resized`, and its check of their size); ``plan`` is then
+    required.
     """
     imgs = [(read or read_image)(p) for p in image_paths]
-    hw = imgs[0].shape[:2]
-    for p, im in zip(image_paths, imgs):
-        if im.shape[:2] != hw:
-            raise SceneFormatError(p, f"image is {im.shape[1]}x{im.shape[0]}, the reference "
-                                   f"{image_paths[0].name} is {hw[1]}x{hw[0]}")
+    if resized:
+        if plan is None:
+            raise ValueError("build_item: resized images need their plan")
+        hw = plan.in_hw
+        for p, im in zip(image_paths, imgs):
+            if im.shape[:2] != tuple(plan.resized_hw):
+                raise SceneFormatError(p, f"resized image is {im.shape[1]}x{im.shape[0]}, the plan resizes to "
+                                          f"{plan.resized_hw[1]}x{plan.resized_hw[0]}")
+    else:
+        hw = imgs[0].shape[:2]
+        for p, im in zip(image_paths, imgs):
+            if im.shape[:2] != hw:
+                raise SceneFormatError(p, f"image is {im.shape[1]}x{im.shape[0]}, the reference "
+                                       f"{image_paths[0].name} is {hw[1]}x{hw[0]}")
     plan = plan or plan_image(hw, **plan_kw)
     dtype = _TORCH_DTYPES.get(imgs[0].dtype.type)
     if pin_images and dtype is not None:  # another dtype: stacked as below (its consumer pins it)
         C = imgs[0].shape[2] if imgs[0].ndim == 3 else 1
         images = _pinned_empty((len(imgs), C) + tuple(plan.out_hw), dtype)
-        plan.stack_chw(imgs, out=images.numpy())
+        plan.stack_chw(imgs, out=images.numpy(), resized=resized)
     else:
-        images = torch.from_numpy(plan.stack_chw(imgs))
+        images = torch.from_numpy(plan.stack_chw(imgs, resized=resized))
     item = {
         "images": images,
         "intrinsics": torch.from_numpy(np.stack([plan.intrinsics(K) for K in Ks]).astype(np.float32)),

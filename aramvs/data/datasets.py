@@ -71,6 +71,10 @@ class SceneDataset(Dataset):
             consumer: the copy to the device can overlap, and no pinned copy is made after).
             Settable after construction (``ds.pin_images``).
 
+    ``ds.images_resized`` (False; settable): ``image_reader`` gives the images already
+    through the scene's plan (:func:`~aramvs.data.images.read_resized`; one scene, or readers
+    that know each scene's plan), so a cached image is resized once, not once per item.
+
     Raises:
         SceneFormatError: a scene is malformed, or a reference has fewer than ``num_src``
             sources and ``allow_fewer`` is False (the message names pair.txt's line).
@@ -96,6 +100,7 @@ class SceneDataset(Dataset):
         self.load_gt = load_gt
         self.image_reader = image_reader
         self.pin_images = bool(pin_images)
+        self.images_resized = False
         self.mask_threshold = mask_threshold
         self.sampling = SourceSampling(src_sampling, src_pool, seed)
         self.num_src = num_src
@@ -165,7 +170,7 @@ class SceneDataset(Dataset):
         return build_item([v.image for v in views], [v.camera.K for v in views], [v.camera.E for v in views],
                           (cam.depth_min, cam.depth_max), view_id=ref, scene=scene.name, plan_kw=self.plan_kw,
                           depth=depth, mask=mask, plan=self.plans[k], read=self.image_reader,
-                          pin_images=self.pin_images)
+                          pin_images=self.pin_images, resized=self.images_resized)
 
 
 def _zeros(hw):

@@ -66,6 +66,22 @@ def read_image(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(_unit(img))
 
 
+def read_resized(plan: ImagePlan, path: str | Path) -> np.ndarray:
+    """:func:`read_image` of ``path`` through ``plan``'s resize (:meth:`ImagePlan.resized`):
+    float32 [h, w, 3] at the plan's resized size, for :meth:`ImagePlan.stack_chw` with
+    ``resized=True``.
+
+    Raises:
+        SceneFormatError: as :func:`read_image`; or the image is not of the plan's input size
+            (naming the file).
+    """
+    img = read_image(path)
+    if img.shape[:2] != tuple(plan.in_hw):
+        raise SceneFormatError(path, f"image is {img.shape[1]}x{img.shape[0]}, the scene's images are "
+                                     f"{plan.in_hw[1]}x{plan.in_hw[0]}")
+    return plan.resized(img)
+
+
 def read_mask(path: str | Path, threshold: float = 127.0) -> np.ndarray:
     """Read a mask image: True where any colour channel exceeds ``threshold``.
 
@@ -149,20 +165,31 @@ class ImagePlan:
         self._check(img, "image")
         return self._window(self._resized(img))
 
+    def resized(self, img: np.ndarray) -> np.ndarray:
+        """[H, W, C] image at the plan's input size -> [h, w, C] at its resized size (the resize
+        alone, no window): what :meth:`stack_chw` takes with ``resized=True``, e.g. cached
+        once per image for the several items that use it (:func:`read_resized`)."""
+        self._check(img, "image")
+        return self._resized(img)
+
     def _resized(self, img: np.ndarray) -> np.ndarray:
         if self.resized_hw == self.in_hw:
             return img
         shrink = self.resized_hw[0] * self.resized_hw[1] < self.in_hw[0] * self.in_hw[1]
         return cv2.resize(img, self.resized_hw[::-1], interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
-    def stack_chw(self, imgs, out: np.ndarray | None = None) -> np.ndarray:
+    def stack_chw(self, imgs, out: np.ndarray | None = None, resized: bool = False) -> np.ndarray:
         """[H, W, C] images -> one [N, C, h, w] array, the same values as stacking
         :meth:`image` of each and moving the channels first, written straight into the
         result (one copy per image instead of three): ``out`` where given (C-contiguous, of
-        that shape and the images' dtype; e.g. page-locked memory), else a new array."""
+        that shape and the images' dtype; e.g. page-locked memory), else a new array.
+        ``resized``: the images are already through :meth:`resized` (the same values result)."""
         imgs = list(imgs)
         for img in imgs:
-            self._check(img, "image")
+            if not resized:
+                self._check(img, "image")
+            elif img.shape[:2] != self.resized_hw:
+                raise ValueError(f"ImagePlan: a resized image is {img.shape[:2]}, the plan resizes to {self.resized_hw}")
         C = imgs[0].shape[2] if imgs and imgs[0].ndim == 3 else 1
         shape = (len(imgs), C) + tuple(self.out_hw)
         dtype = imgs[0].dtype if imgs else np.float32
@@ -181,7 +208,7 @@ class ImagePlan:
                 out[:, :, :, :xs.start] = 0
         src = (slice(ys.start + self.y0, ys.stop + self.y0), slice(xs.start + self.x0, xs.stop + self.x0))
         for n, img in enumerate(imgs):
-            win = self._resized(img)[src]
+            win = (img if resized else self._resized(img))[src]
             out[n][:, ys, xs] = win.reshape(win.shape[:2] + (C,)).transpose(2, 0, 1)
         return out
 

@@ -22,19 +22,27 @@ from aramvs.pipeline._infer_outputs import reference_image
 def open_scene(scene_dir: Path, out: Path, config, multiple: int = 64):
     """The scene as a dataset of (reference, best sources) items at the inference size,
     padded to ``multiple`` (the network needs 64; the plane sweep takes any size: 1), for
-    the settings ``config`` (an :class:`aramvs.pipeline.infer.InferConfig`)."""
+    the settings ``config`` (an :class:`aramvs.pipeline.infer.InferConfig`). Its images are
+    read through a cache of the resized images (:class:`~aramvs.pipeline._infer_io.ImageCache`
+    of :func:`~aramvs.data.images.read_resized`)."""
     from aramvs.data.datasets import SceneDataset
 
     if out.resolve() == scene_dir.resolve():
         raise ConfigError(f"infer: the output folder {out} must not be the scene folder (nothing of the input is overwritten)")
-    from aramvs.data.images import read_image
+    from functools import partial
 
-    cache = ImageCache(read_image, capacity=1)
+    from aramvs.data.images import read_resized
+
     ds = SceneDataset(scene_dir, num_src=config.num_src, allow_fewer=True, max_size=config.max_size, load_gt=False,
-                      multiple=multiple, image_reader=cache)
-    H, W = ds.scenes[0].image_size
-    # at least two references' views; up to image_cache_mib of decoded float32 images
-    cache.capacity = max(2 * (config.num_src + 1), (config.image_cache_mib << 20) // (12 * H * W))
+                      multiple=multiple)
+    # each image decoded and resized once, on the decoder threads (in parallel for the first
+    # item), and kept resized: an item's images are then only copied into its stack
+    plan = ds.plans[0]
+    h, w = plan.resized_hw
+    # at least two references' views; up to image_cache_mib of resized float32 images
+    capacity = max(2 * (config.num_src + 1), (config.image_cache_mib << 20) // (12 * h * w))
+    ds.image_reader = ImageCache(partial(read_resized, plan), capacity=capacity)
+    ds.images_resized = True
     return ds
 
 

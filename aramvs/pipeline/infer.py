@@ -68,9 +68,10 @@ class InferConfig:
             :func:`default_io_threads` (on CUDA all cores but two, 2 to 14; 0 on the
             CPU, where the network already keeps every core busy and the threads slowed it,
             bench/RESULTS.md). The files are the same either way.
-        image_cache_mib: decoded images kept for the next references (each image of a
-            scene is then read about once, not once per reference that uses it); at least
-            two references' images are kept whatever the size.
+        image_cache_mib: decoded images, resized to the inference size, kept for the next
+            references (each image of a scene is then read and resized about once, not once
+            per reference that uses it); at least two references' images are kept whatever
+            the size.
         feature_cache_mib: the network's feature maps of views that later references use,
             kept on the device up to this size (:mod:`aramvs.pipeline._infer_features`):
             each image's features are then computed about once per scene instead of once

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from aramvs.data.imagefile import image_size, image_size_from_bytes, image_sizes
-from aramvs.data.images import ImagePlan, plan_image, read_depth, read_image, read_mask
+from aramvs.data.images import ImagePlan, plan_image, read_depth, read_image, read_mask, read_resized
 from aramvs.data.pfm import write_pfm
 from aramvs.errors import ConfigError, SceneFormatError
 
@@ -246,6 +246,15 @@ class TestImagePlan:
             plan.stack_chw([np.zeros((3, 3, 3), np.float32)])
         into = np.full(want.shape, np.nan, np.float32)  # the padding must be zeroed, not left
         assert plan.stack_chw(imgs, out=into) is into and np.array_equal(into, want)
+        # the images resized first (once, cached), the same stack
+        pre = [plan.resized(im) for im in imgs]
+        assert all(p.shape[:2] == plan.resized_hw for p in pre)
+        assert np.array_equal(plan.stack_chw(pre, resized=True), want)
+        into[:] = np.nan
+        assert plan.stack_chw(pre, out=into, resized=True) is into and np.array_equal(into, want)
+        if plan.resized_hw != plan.in_hw:
+            with pytest.raises(ValueError, match="resizes to"):
+                plan.stack_chw(imgs, resized=True)
 
     def test_stack_chw_refuses_an_unfit_out(self, rng):
         imgs = [rng.uniform(0, 1, (45, 70, 3)).astype(np.float32) for _ in range(2)]
@@ -261,3 +270,45 @@ class TestImagePlan:
         a = np.arange(16, dtype=np.float32).reshape(4, 4)
         assert p.nearest(a).tolist() == [[0, 0, 0, 0], [1, 2, 3, 0], [5, 6, 7, 0], [9, 10, 11, 0]]
         np.testing.assert_allclose(p.intrinsics(np.eye(3))[:2, 2], [-1, 1])
+
+
+class TestReadResized:
+    def test_the_plans_resize_of_the_image(self, tmp_path, rng):
+        img = (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8)
+        path = tmp_path / "a.png"
+        cv2.imwrite(str(path), img)
+        plan = plan_image((48, 80), max_size=40, multiple=8)
+        got = read_resized(plan, path)
+        assert got.shape[:2] == plan.resized_hw and np.array_equal(got, plan.resized(read_image(path)))
+
+    def test_another_size_is_named(self, tmp_path, rng):
+        path = tmp_path / "odd.png"
+        cv2.imwrite(str(path), np.zeros((30, 40, 3), np.uint8))
+        with pytest.raises(SceneFormatError, match=r"odd\.png.*40x30.*80x48"):
+            read_resized(plan_image((48, 80), max_size=40, multiple=8), path)
+
+
+class TestBuildItemResized:
+    def test_the_same_item_from_resized_images(self, tmp_path, rng):
+        from functools import partial
+
+        import torch
+
+        from aramvs.data._items import build_item
+
+        paths = []
+        for k in range(3):
+            paths.append(tmp_path / f"{k}.png")
+            cv2.imwrite(str(paths[-1]), (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8))
+        plan = plan_image((48, 80), max_size=40, multiple=16)
+        Ks, Es = [np.diag([50.0, 50.0, 1.0])] * 3, [np.eye(4)] * 3
+        kw = dict(view_id=0, scene="s", plan_kw={}, plan=plan)
+        a = build_item(paths, Ks, Es, (1.0, 2.0), **kw)
+        b = build_item(paths, Ks, Es, (1.0, 2.0), read=partial(read_resized, plan), resized=True, **kw)
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.equal(a[k], b[k]) if isinstance(a[k], torch.Tensor) else a[k] == b[k]
+        with pytest.raises(ValueError, match="need their plan"):
+            build_item(paths, Ks, Es, (1.0, 2.0), view_id=0, scene="s", plan_kw={}, resized=True)
+        with pytest.raises(SceneFormatError, match=r"0\.png.*resized image is 80x48"):
+            build_item(paths, Ks, Es, (1.0, 2.0), resized=True, **kw)  # read_image: not resized

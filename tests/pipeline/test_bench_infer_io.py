@@ -18,6 +18,6 @@ class TestBenchInferIO:
                      "loop thread: the view's arrays, the image made by the reading thread (now)",
                      "reading thread: the camera check and the uint8 reference image",
                      "reading thread: stack the images, then copy them to pin them (before)",
-                     "reading thread: stack the images into a cached (pinned) buffer (now)"):
+                     "reading thread: stack the cached resized images into a cached (pinned) buffer (now)"):
             assert float(rows[what]) >= 0, what
         assert float(rows["write a view's files (with the PNG previews)"]) > 0
