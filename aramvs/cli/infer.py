@@ -41,10 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="threads writing finished views while the next runs, and as many (at most 8) reading ahead; "
                         "0: read, compute and write one after the other (default: all cores but two, 2 to 14, "
                         "on CUDA; 0 on the CPU)")
-    p.add_argument("--write-processes", type=int, default=None,
+    p.add_argument("--write-processes", type=int, default=0,
                    help="processes writing the finished views instead of the writer threads (their encoding off the "
-                        "loop's interpreter lock; the arrays in shared memory); 0: the threads (default: all cores but "
-                        "four, 2 to 12, on CUDA machines of 6 cores or more; 0 on the CPU)")
+                        "loop's interpreter lock; the arrays in shared memory); 0 (default): the threads")
     p.add_argument("--feature-cache-mib", type=int, default=None,
                    help="network: keep the feature maps of views later references use, up to this many MiB on the "
                         "device, so each image's features are computed about once; 0: every reference computes its "

@@ -9,6 +9,13 @@ queueing fell from 12-23 to 2 ms and the device ran a view every 27.5 ms, but th
 behind (bench/RESULTS.md, thirty-third session, call 5). Processes of their own do the same
 jobs (:func:`aramvs.pipeline._infer_outputs.view_writes`) with locks of their own.
 
+Opt-in (``InferConfig.write_processes``, ``aramvs infer --write-processes N``). Measured on three
+16-core H100 machines (bench/RESULTS.md, thirty-fourth session): with twelve processes a
+replay's host queueing was 2-6 ms against 10-26 ms with the threads and the loop ran at the
+device's pace, but the whole command was no faster (74-75 against 76-80 ms a view on a fast
+host, 98-109 against 98-104 and 131-138 against 121-141 on slower ones): the processes' start
+and the reading threads then share the cores, and the reads became the wait.
+
 A view's arrays travel in shared memory: the loop copies them (cut to the valid window) into
 one block (:class:`SharedBlocks`), and each job gets the block's name and layout
 (:class:`SharedArrays` pickles as those), not the bytes, which a pipe would hand over in small

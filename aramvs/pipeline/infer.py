@@ -86,9 +86,12 @@ class InferConfig:
             16-bit convolutions of one image and of seven round differently.
         write_processes: processes that write the finished views instead of the writer
             threads (:mod:`aramvs.pipeline._infer_procs`: the files' encoding then runs off
-            the loop's interpreter lock, the arrays handed over in shared memory); 0: the
-            threads. None (default): :func:`default_write_processes`. No processes where
-            ``io_threads`` is 0. The files are the same either way.
+            the loop's interpreter lock, the arrays handed over in shared memory); 0
+            (default): the threads. None where ``io_threads`` is 0. The files are the same
+            either way. On 16-core H100 machines twelve processes made the loop's host time a
+            replay 2-6 ms instead of 10-26 ms, but the whole command was no faster (their start
+            and the readers share the cores: bench/RESULTS.md, thirty-fourth session), so they
+            are not the default.
         cuda_graphs: on CUDA, replay the network's pass from a CUDA graph captured at the
             second view (:mod:`aramvs.pipeline._infer_graph`): the host then queues one
             launch a view instead of hundreds of kernels. Used for the network without
@@ -105,7 +108,7 @@ class InferConfig:
     io_threads: int | None = None
     image_cache_mib: int = 1024
     feature_cache_mib: int | None = None
-    write_processes: int | None = None
+    write_processes: int = 0
     cuda_graphs: bool = True
 
     def __post_init__(self):
@@ -125,9 +128,8 @@ class InferConfig:
                 isinstance(self.feature_cache_mib, bool) or not isinstance(self.feature_cache_mib, int)
                 or self.feature_cache_mib < 0):
             raise ConfigError(f"infer: feature_cache_mib must be an integer >= 0, got {self.feature_cache_mib!r}")
-        if self.write_processes is not None and (
-                isinstance(self.write_processes, bool) or not isinstance(self.write_processes, int)
-                or self.write_processes < 0):
+        if isinstance(self.write_processes, bool) or not isinstance(self.write_processes, int) \
+                or self.write_processes < 0:
             raise ConfigError(f"infer: write_processes must be an integer >= 0, got {self.write_processes!r}")
         if not isinstance(self.cuda_graphs, bool):
             raise ConfigError(f"infer: cuda_graphs must be True or False, got {self.cuda_graphs!r}")
@@ -385,7 +387,7 @@ def _graphed(model, ds, todo: list[int], config: InferConfig, device: torch.devi
 def _writer_processes(config: InferConfig, device: torch.device, threads: int):
     """The run's writer processes, started (:class:`aramvs.pipeline._infer_procs.WriterProcesses`),
     or None: off, or no I/O threads (everything in the calling thread)."""
-    n = config.write_processes if config.write_processes is not None else default_write_processes(device)
+    n = config.write_processes
     if not n or not threads:
         return None
     from aramvs.pipeline._infer_procs import WriterProcesses
@@ -505,20 +507,6 @@ def default_io_threads(device: torch.device, cpu_count: int | None = None) -> in
         return 0
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
     return max(2, min(14, n - 2))
-
-
-def default_write_processes(device: torch.device, cpu_count: int | None = None) -> int:
-    """Writer processes of :func:`infer_scene` when ``InferConfig.write_processes`` is None.
-
-    CUDA: all the machine's cores but four (for the loop, its readers and the driver), 2 to 12,
-    on machines of at least 6 cores; else 0 (threads). A view's files are about 237 ms of
-    CPU at 1280x960 and the device finishes a view every 28-35 ms, so eight or more cores'
-    worth of writing keeps up. CPU: 0 (the network uses every core).
-    """
-    if device.type != "cuda":
-        return 0
-    n = cpu_count if cpu_count is not None else (os.cpu_count() or 2)
-    return max(2, min(12, n - 4)) if n >= 6 else 0
 
 
 def summary_table(records: list[dict]) -> str:

@@ -260,12 +260,10 @@ class TestInferWriteProcesses:
         assert _writer_processes(InferConfig(io_threads=0, write_processes=4), torch.device("cpu"), 0) is None
         assert _writer_processes(InferConfig(write_processes=0), torch.device("cuda"), 8) is None
 
-    def test_default_write_processes(self):
-        from aramvs.pipeline.infer import default_write_processes
+    def test_threads_by_default(self):
+        from aramvs.pipeline.infer import InferConfig
 
-        cuda, cpu = torch.device("cuda"), torch.device("cpu")
-        assert [default_write_processes(cuda, n) for n in (2, 4, 5, 6, 8, 16, 64)] == [0, 0, 0, 2, 4, 12, 12]
-        assert default_write_processes(cpu, 64) == 0
+        assert InferConfig().write_processes == 0
 
     @pytest.mark.parametrize("bad", [-1, 1.5, True])
     def test_bad_write_processes(self, bad):
@@ -273,6 +271,8 @@ class TestInferWriteProcesses:
 
         with pytest.raises(ConfigError, match="write_processes"):
             InferConfig(write_processes=bad)
+        with pytest.raises(ConfigError, match="write_processes"):
+            InferConfig(write_processes=None)
 
     def test_the_cli_flag(self, scene, ckpt, tmp_path):
         from aramvs.cli.main import main as cli
