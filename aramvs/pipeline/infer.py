@@ -87,8 +87,8 @@ class InferConfig:
         write_processes: processes that write the finished views instead of the writer
             threads (:mod:`aramvs.pipeline._infer_procs`: the files' encoding then runs off
             the loop's interpreter lock, the arrays handed over in shared memory); 0
-            (default): the threads. None where ``io_threads`` is 0. The files are the same
-            either way. On 16-core H100 machines twelve processes made the loop's host time a
+            (default): the threads. No processes where ``io_threads`` is 0. The files are the
+            same either way. On 16-core H100 machines twelve processes made the loop's host time a
             replay 2-6 ms instead of 10-26 ms, but the whole command was no faster (their start
             and the readers share the cores: bench/RESULTS.md, thirty-fourth session), so they
             are not the default.
@@ -271,7 +271,8 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     if bar is not None and len(todo) < len(indices):
         bar.update(len(indices) - len(todo))
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
-    writer = Writer(threads, depth=_write_depth(threads, procs), processes=procs)
+    writer = Writer(threads, depth=_write_depth(threads, procs.processes if procs is not None else 0),
+                    processes=procs)
     graphed = _graphed(model, ds, todo, config, device, on_view)
     features = _feature_cache(model, ds, todo, config, device) if graphed is None else None
     guard = MemoryGuard(model, device, config.memory_fraction)
@@ -395,13 +396,10 @@ def _writer_processes(config: InferConfig, device: torch.device, threads: int):
     return WriterProcesses(n, views=_write_depth(threads, n))
 
 
-def _write_depth(threads: int, procs) -> int:
-    """Views the writers may have queued: twice the threads, or the processes (each view's
-    arrays wait in a shared-memory block meanwhile)."""
-    if procs is None:
-        return 2 * threads
-    n = procs if isinstance(procs, int) else procs.processes
-    return max(2, n)
+def _write_depth(threads: int, processes: int) -> int:
+    """Views the writers may have queued: twice the threads, or with writer processes as many
+    as there are processes (each view's arrays wait in a shared-memory block meanwhile)."""
+    return max(2, processes) if processes else 2 * threads
 
 
 def _views_in_flight(device: torch.device) -> int:
