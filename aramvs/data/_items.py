@@ -104,7 +104,7 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
                depth_range: tuple[float, float], *, view_id: int, scene: str, plan_kw: dict,
                depth: np.ndarray | None = None, mask: np.ndarray | None = None,
                plan: ImagePlan | None = None, read: Callable[[Path], np.ndarray] | None = None,
-               pin_images: bool = False, resized: bool = False) -> dict:
+               pin_images: bool = False, resized: bool = False, only: Sequence[int] | None = None) -> dict:
     """The data-set item (see the project brief): reference first, then the sources.
 
     ``depth`` and ``mask`` are at the image's resolution before the plan; the item's
@@ -116,7 +116,17 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
     ``resized``: ``read`` gives the images already through ``plan``'s resize
     (:func:`~aramvs.data.images.read_resized`, and its check of their size); ``plan`` is then
     required.
+    ``only``: read and stack only the images at these positions (a consumer that reads no
+    others, e.g. inference whose feature pool holds the other views' maps); the others are
+    not read, and their place in ``images`` holds no defined values. The item's
+    "images_read" then lists the positions. ``plan`` is then required.
     """
+    n_views = len(image_paths)
+    if only is not None:
+        only = tuple(sorted(set(int(k) for k in only)))
+        if plan is None or not only or not all(0 <= k < n_views for k in only):
+            raise ValueError(f"build_item: only={only} needs a plan and positions in 0..{n_views - 1}")
+        image_paths = [image_paths[k] for k in only]
     imgs = [(read or read_image)(p) for p in image_paths]
     if resized:
         if plan is None:
@@ -134,7 +144,15 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
                                        f"{image_paths[0].name} is {hw[1]}x{hw[0]}")
     plan = plan or plan_image(hw, **plan_kw)
     dtype = _TORCH_DTYPES.get(imgs[0].dtype.type)
-    if pin_images and dtype is not None:  # another dtype: stacked as below (its consumer pins it)
+    if only is not None:
+        C = imgs[0].shape[2] if imgs[0].ndim == 3 else 1
+        shape = (n_views, C) + tuple(plan.out_hw)
+        images = _pinned_empty(shape, dtype) if pin_images and dtype is not None else \
+            torch.zeros(shape, dtype=dtype or torch.float32)
+        a = images.numpy()
+        for k, img in zip(only, imgs):
+            plan.stack_chw([img], out=a[k:k + 1], resized=resized)
+    elif pin_images and dtype is not None:  # another dtype: stacked as below (its consumer pins it)
         C = imgs[0].shape[2] if imgs[0].ndim == 3 else 1
         images = _pinned_empty((len(imgs), C) + tuple(plan.out_hw), dtype)
         plan.stack_chw(imgs, out=images.numpy(), resized=resized)
@@ -165,4 +183,6 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
         item["mask"] = torch.from_numpy(np.ascontiguousarray(valid))
     item["view_id"] = int(view_id)
     item["scene"] = str(scene)
+    if only is not None:
+        item["images_read"] = only
     return item

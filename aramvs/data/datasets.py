@@ -156,6 +156,11 @@ class SceneDataset(Dataset):
         return [v.image for v in self._views(index)[3]]
 
     def __getitem__(self, index: int) -> dict:
+        return self.item(index)
+
+    def item(self, index: int, only: Sequence[int] | None = None) -> dict:
+        """Item ``index`` (``ds[index]``); with ``only``, of its images only those at these
+        positions are read and stacked (:func:`~aramvs.data._items.build_item`)."""
         k, ref, scene, views = self._views(index)
         depth = mask = None
         if self.load_gt:
@@ -170,7 +175,7 @@ class SceneDataset(Dataset):
         return build_item([v.image for v in views], [v.camera.K for v in views], [v.camera.E for v in views],
                           (cam.depth_min, cam.depth_max), view_id=ref, scene=scene.name, plan_kw=self.plan_kw,
                           depth=depth, mask=mask, plan=self.plans[k], read=self.image_reader,
-                          pin_images=self.pin_images, resized=self.images_resized)
+                          pin_images=self.pin_images, resized=self.images_resized, only=only)
 
 
 def _zeros(hw):

@@ -158,6 +158,13 @@ class FeatureSlots:
         """How many different views a schedule uses (more slots than that are never needed)."""
         return len({v for views in schedule for v in views})
 
+    def new_positions(self) -> list[tuple[int, ...]]:
+        """For every item of the schedule, the positions of its views whose maps
+        :meth:`assign` will have to be computed, from a fresh copy of this policy (the
+        schedule is known, so the answer is too; this instance is left as it is)."""
+        twin = FeatureSlots(self._schedule, self.slots)
+        return [tuple(pos for pos, _ in twin.assign(step)[1]) for step in range(len(self._schedule))]
+
     def assign(self, step: int) -> tuple[list[int], list[tuple[int, int]]]:
         """Slots for item ``step``'s views.
 

@@ -76,6 +76,7 @@ class GraphedNetwork:
         self.failure: str | None = None
         self.replays = 0
         self.last_peak_bytes = 0
+        self._read: tuple[int, ...] | None = None  # the call's images_read
         from aramvs.ops import _cost_volume_tex
 
         _cost_volume_tex.hold_textures(self.stream.cuda_stream)
@@ -107,11 +108,18 @@ class GraphedNetwork:
             if not pool.make(first, images, self.device):
                 return None
         slots, new = pool.slots.assign(step)
+        self._check_read(new)
         for pos, s in new:
             maps = first if pos == 0 and first is not None else pool.extract(images[0, pos:pos + 1])
             pool.store(maps, torch.full((1,), s, dtype=torch.long, device=self.device))
         idx = torch.tensor(slots, dtype=torch.long).pin_memory().to(self.device, non_blocking=True)
         return self._network(images[:, :1], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
+
+    def _check_read(self, new: list[tuple[int, int]]) -> None:
+        """The pass reads the reference and the ``new`` views' images: were they read?"""
+        if self._read is not None and not {0, *(pos for pos, _ in new)} <= set(self._read):
+            raise RuntimeError(f"internal: the pass reads images {sorted({0, *(p for p, _ in new)})}, only "
+                               f"{list(self._read)} were read")
 
     def _network(self, ref, intrinsics, extrinsics, depth_range, idx) -> dict:
         """The network after the feature network: the maps of slots ``idx`` (integers, of any
@@ -122,14 +130,20 @@ class GraphedNetwork:
                           check_values=False)
 
     def __call__(self, images, intrinsics, extrinsics, depth_range, step: int | None = None,
-                 packed: torch.Tensor | None = None) -> dict:
+                 packed: torch.Tensor | None = None, images_read: tuple[int, ...] | None = None) -> dict:
         """The pass of one item (the inputs batched); ``step``: the item's place in the feature
         pool's schedule (with a pool; None runs the whole network); ``packed``: the item's
         :func:`pack_inputs` in page-locked memory (a replay then copies the small inputs at once;
-        with the pool the slots are written into its last entries)."""
+        with the pool the slots are written into its last entries); ``images_read``: the
+        positions of ``images`` that hold the item's images where only those were read
+        (:meth:`FeaturePool.images_needed`), checked against what the pass reads."""
         inputs = dict(zip(INPUTS, (images, intrinsics, extrinsics, depth_range)))
         if step is not None and (self.pool is None or not self.pool.serves(images)):
             step = None
+        if images_read is not None and step is None:
+            raise RuntimeError(f"internal: an item with only its images {list(images_read)} read reached the "
+                               f"whole network")
+        self._read = images_read
         key = (step is not None,) + tuple((tuple(t.shape), t.dtype) for t in inputs.values())
         state = self._shapes.get(key)
         if state is not None and state.graph is not None and self.failure is None:
@@ -185,6 +199,7 @@ class GraphedNetwork:
             state.inputs["images"].copy_(images, non_blocking=True)
         else:
             slots, new = self.pool.slots.assign(step)
+            self._check_read(new)
             for pos, s in new:
                 state.feature_inputs["image"].copy_(images[0, pos:pos + 1], non_blocking=True)
                 state.feature_inputs["slot"].fill_(s)

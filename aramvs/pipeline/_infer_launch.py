@@ -124,7 +124,8 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         events[0].record()
     try:
         if graphed is not None:
-            res = graphed(*(batch[k] for k in INPUTS), step=step, packed=item.get("packed"))
+            res = graphed(*(batch[k] for k in INPUTS), step=step, packed=item.get("packed"),
+                          images_read=item.get("images_read"))
         else:
             with torch.no_grad(), (torch.autocast("cuda", dtype=torch.bfloat16)
                                    if amp == "bf16" and cuda else nullcontext()):

@@ -53,6 +53,8 @@ class FeaturePool:
         self.image_shape: tuple[int, ...] | None = None
         self.disabled: str | None = None
         self._distinct = FeatureSlots.distinct_views(self.schedule)
+        # per step, the positions of the images the pool's path reads (set once it is made)
+        self._needed: list[tuple[int, ...]] | None = None
 
     @property
     def nbytes(self) -> int:
@@ -66,6 +68,16 @@ class FeaturePool:
         if self.disabled is not None or self._distinct <= images.shape[1]:
             return False
         return self.image_shape is None or tuple(images.shape[2:]) == self.image_shape
+
+    def images_needed(self, step: int) -> tuple[int, ...] | None:
+        """The positions of item ``step``'s images that its pass through the pool reads (the
+        reference, and the views whose maps it computes): the reading threads need not stack
+        the others. None while the pool is not made (or could not be): every image is read.
+        Safe to call from any thread."""
+        needed = self._needed
+        if needed is None or self.disabled is not None or not 0 <= step < len(needed):
+            return None
+        return needed[step]
 
     def store(self, maps: list[torch.Tensor], slot: torch.Tensor) -> None:
         """Write one image's maps (``[1, C_k, h_k, w_k]`` each) into slot ``slot`` ([1] int64,
@@ -91,7 +103,9 @@ class FeaturePool:
             self.disabled = (f"a feature pool of {self.budget_bytes >> 20} MiB holds {slots} views' maps "
                              f"({per_image / 2**20:.1f} MiB each), not more than one item's {n}")
             return False
-        self.slots = FeatureSlots(self.schedule, slots)
+        slots_policy = FeatureSlots(self.schedule, slots)
+        self._needed = [tuple(sorted({0, *new})) for new in slots_policy.new_positions()]
+        self.slots = slots_policy
         self._perms = [_physical(m) for m in first]
         self.maps = [torch.empty((slots,) + tuple(m.permute(p).shape[1:]), dtype=m.dtype, device=m.device)
                      for m, p in zip(first, self._perms)]

@@ -46,16 +46,18 @@ def open_scene(scene_dir: Path, out: Path, config, multiple: int = 64):
     return ds
 
 
-def reader(ds, indices, pin: bool, threads: int, model=None) -> Prefetcher:
+def reader(ds, indices, pin: bool, threads: int, model=None, needed=None) -> Prefetcher:
     """The items ``indices`` of ``ds`` read ahead on ``threads`` threads (0: in the calling
-    thread), prepared for ``model`` (:func:`load_item`). As many readers as writers: on a
-    GPU one thread decoding each reference's new images was slower than the network
-    (bench/RESULTS.md, the H200 re-time)."""
-    return Prefetcher(lambda i: load_item(ds, i, pin, model), indices, depth=max(2, threads) if threads else 0,
-                      workers=threads)
+    thread), prepared for ``model`` (:func:`load_item`; ``needed``: its argument, called with
+    the item's place in ``indices``). As many readers as writers: on a GPU one thread
+    decoding each reference's new images was slower than the network (bench/RESULTS.md, the
+    H200 re-time)."""
+    steps = {i: k for k, i in enumerate(indices)}
+    return Prefetcher(lambda i: load_item(ds, i, pin, model, (lambda: needed(steps[i])) if needed else None),
+                      indices, depth=max(2, threads) if threads else 0, workers=threads)
 
 
-def load_item(ds, index: int, pin: bool, model=None) -> dict:
+def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:
     """Dataset item ``index`` (its images decoded side by side where the dataset's image
     cache has decoder threads); its tensors in page-locked memory when ``pin`` (CUDA), so
     the copy to the device can overlap.
@@ -69,10 +71,17 @@ def load_item(ds, index: int, pin: bool, model=None) -> dict:
     waits for the interpreter lock on its way back: bench/RESULTS.md, thirty-second session),
     and on CUDA "packed", the small inputs in one page-locked buffer
     (:func:`~aramvs.pipeline._infer_graph.pack_inputs`) for the graph runner.
+
+    ``needed()``, where given, names the positions of the images the item's pass will read
+    (:meth:`aramvs.pipeline._infer_pool.FeaturePool.images_needed`; None: all): only those are
+    decoded and stacked (``SceneDataset.item(index, only=...)``), and the item's
+    "images_read" lists them.
     """
+    only = needed() if needed is not None else None
     if isinstance(ds.image_reader, ImageCache):
-        ds.image_reader.prefetch(ds.image_paths(index))
-    item = ds[index]
+        paths = ds.image_paths(index)
+        ds.image_reader.prefetch(paths if only is None else [paths[k] for k in only])
+    item = ds.item(index, only=only) if only is not None else ds[index]
     if model is not None:
         item["camera_error"] = camera_error(model, item)
         item["reference_image"] = reference_image(item, ds.plan(index))

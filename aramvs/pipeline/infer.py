@@ -256,7 +256,10 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     ds.image_reader.start_decoders(readers)
     # the first reads start before the model goes to the device (on CUDA with the context's
     # start), so the two overlap; the reading threads' camera check uses no parameter
-    reader = start_reader(ds, todo, pin, readers, model)
+    # the graph runner's feature pool (made at the first view): once it is, the reading threads
+    # stack only the images its pass reads (an item's reference and its views new to the pool)
+    pool = _feature_pool(model, ds, todo, config, device, on_view)
+    reader = start_reader(ds, todo, pin, readers, model, needed=pool.images_needed if pool is not None else None)
     reader.start()
     t_model = time.perf_counter()
     clock["setup_scene"] = t_model - t_start
@@ -273,7 +276,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     log = open(out / ("infer_log.jsonl" if world_size == 1 else f"infer_log.rank{rank}.jsonl"), "a", encoding="utf-8")
     writer = Writer(threads, depth=_write_depth(threads, procs.processes if procs is not None else 0),
                     processes=procs)
-    graphed = _graphed(model, ds, todo, config, device, on_view)
+    graphed = _graphed(model, config, device, on_view, pool)
     features = _feature_cache(model, ds, todo, config, device) if graphed is None else None
     guard = MemoryGuard(model, device, config.memory_fraction)
     clock["setup"] = time.perf_counter() - t_start
@@ -370,18 +373,31 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     return [records[i] for i in indices]
 
 
-def _graphed(model, ds, todo: list[int], config: InferConfig, device: torch.device, on_view):
-    """The CUDA-graph runner of the network for this run, or None (off, not CUDA, the plane
-    sweep, or ``on_view`` in use: they need the eager pass). The feature cache's budget
-    becomes its feature pool (:mod:`aramvs.pipeline._infer_pool`)."""
-    if not (config.cuda_graphs and device.type == "cuda" and hasattr(model, "check_camera_values")
-            and on_view is None):
+def _uses_graphs(model, config: InferConfig, device: torch.device, on_view) -> bool:
+    """Whether the run's network goes through the CUDA-graph runner: on, CUDA, the network
+    (not the plane sweep), and no ``on_view`` (it needs the eager pass)."""
+    return bool(config.cuda_graphs and device.type == "cuda" and hasattr(model, "check_camera_values")
+                and on_view is None)
+
+
+def _feature_pool(model, ds, todo: list[int], config: InferConfig, device: torch.device, on_view):
+    """The graph runner's feature pool for this run's items (:mod:`aramvs.pipeline._infer_pool`:
+    the feature cache's budget), or None (no graph runner, or no budget)."""
+    if not _uses_graphs(model, config, device, on_view):
         return None
-    from aramvs.pipeline._infer_graph import GraphedNetwork
     from aramvs.pipeline._infer_pool import FeaturePool
 
     budget = _feature_budget(model, config, device)
-    pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
+    return FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
+
+
+def _graphed(model, config: InferConfig, device: torch.device, on_view, pool):
+    """The CUDA-graph runner of the network for this run (with ``pool``, :func:`_feature_pool`),
+    or None (off, not CUDA, the plane sweep, or ``on_view`` in use)."""
+    if not _uses_graphs(model, config, device, on_view):
+        return None
+    from aramvs.pipeline._infer_graph import GraphedNetwork
+
     return GraphedNetwork(model, config.amp, device, pool)
 
 

@@ -312,3 +312,32 @@ class TestBuildItemResized:
             build_item(paths, Ks, Es, (1.0, 2.0), view_id=0, scene="s", plan_kw={}, resized=True)
         with pytest.raises(SceneFormatError, match=r"0\.png.*resized image is 80x48"):
             build_item(paths, Ks, Es, (1.0, 2.0), resized=True, **kw)  # read_image: not resized
+
+    @pytest.mark.parametrize("pin", [False, True])
+    def test_only_some_images(self, tmp_path, rng, pin):
+        import torch
+
+        from aramvs.data._items import build_item
+
+        if pin and not torch.cuda.is_available():
+            pytest.skip("page-locked memory needs CUDA")
+        paths = []
+        for k in range(4):
+            paths.append(tmp_path / f"{k}.png")
+            cv2.imwrite(str(paths[-1]), (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8))
+        plan = plan_image((48, 80), max_size=40, multiple=16)
+        Ks, Es = [np.diag([50.0, 50.0, 1.0])] * 4, [np.eye(4)] * 4
+        kw = dict(view_id=0, scene="s", plan_kw={}, plan=plan, pin_images=pin)
+        full = build_item(paths, Ks, Es, (1.0, 2.0), **kw)
+        read = []
+        part = build_item(paths, Ks, Es, (1.0, 2.0), read=lambda p: read.append(p.name) or read_image(p), only=(2, 0),
+                          **kw)
+        assert read == ["0.png", "2.png"] and part["images_read"] == (0, 2) and "images_read" not in full
+        assert part["images"].shape == full["images"].shape
+        for k in (0, 2):
+            assert torch.equal(part["images"][k], full["images"][k])
+        for key in ("intrinsics", "extrinsics", "depth_range", "image_valid"):
+            assert torch.equal(part[key], full[key])
+        for bad in ((), (4,), (-1, 0)):
+            with pytest.raises(ValueError, match="positions in 0..3"):
+                build_item(paths, Ks, Es, (1.0, 2.0), only=bad, **kw)

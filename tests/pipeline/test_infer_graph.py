@@ -24,7 +24,7 @@ class TestGraphChoice:
         import aramvs.pipeline._infer_graph as graph_mod
         from aramvs.eval.baselines import PlaneSweepMVS
         from aramvs.pipeline._infer_pool import FeaturePool
-        from aramvs.pipeline.infer import InferConfig, _graphed
+        from aramvs.pipeline.infer import InferConfig, _feature_pool, _graphed
 
         model, _ = model_and_item
         made = []
@@ -32,17 +32,24 @@ class TestGraphChoice:
         ds = SimpleNamespace(view_ids=lambda i: [i, i + 1])
         cuda, cpu = torch.device("cuda"), torch.device("cpu")
         cfg = InferConfig(amp="bf16", feature_cache_mib=0)
-        assert _graphed(model, ds, [0, 1], cfg, cuda, None) == "g" and made == [(model, "bf16", cuda, None)]
-        assert _graphed(model, ds, [0, 1], cfg, cpu, None) is None
-        assert _graphed(model, ds, [0, 1], InferConfig(cuda_graphs=False), cuda, None) is None
-        assert _graphed(model, ds, [0, 1], cfg, cuda, lambda *a: None) is None  # on_view
-        assert _graphed(PlaneSweepMVS(), ds, [0, 1], cfg, cuda, None) is None
+
+        def runner(m, config, device, on_view=None):
+            return _graphed(m, config, device, on_view, _feature_pool(m, ds, [0, 1], config, device, on_view))
+
+        assert runner(model, cfg, cuda) == "g" and made == [(model, "bf16", cuda, None)]
+        assert runner(model, cfg, cpu) is None
+        assert runner(model, InferConfig(cuda_graphs=False), cuda) is None
+        assert runner(model, cfg, cuda, lambda *a: None) is None  # on_view
+        assert runner(PlaneSweepMVS(), cfg, cuda) is None
         assert len(made) == 1
+        # no pool where there is no graph runner
+        for args in ((model, cfg, cpu), (model, InferConfig(cuda_graphs=False), cuda), (PlaneSweepMVS(), cfg, cuda)):
+            assert _feature_pool(args[0], ds, [0, 1], args[1], args[2], None) is None
         # the feature cache's budget becomes the runner's feature pool, over the run's items
-        assert _graphed(model, ds, [0, 1], InferConfig(feature_cache_mib=64), cuda, None) == "g"
+        assert runner(model, InferConfig(feature_cache_mib=64), cuda) == "g"
         pool = made[-1][3]
         assert isinstance(pool, FeaturePool) and pool.budget_bytes == 64 << 20 and pool.schedule == [[0, 1], [1, 2]]
-        assert _graphed(model, ds, [0, 1], InferConfig(), cuda, None) == "g"  # by default
+        assert runner(model, InferConfig(), cuda) == "g"  # by default
         assert made[-1][3].budget_bytes == 1024 << 20
 
     def test_cli_flag(self, scene, ckpt, tmp_path, monkeypatch):
@@ -186,7 +193,8 @@ class TestGraphedPassIsUsed:
 
             pool = None
 
-            def __call__(self, *inputs, step=None, packed=None):
+            def __call__(self, *inputs, step=None, packed=None, images_read=None):
+                assert images_read is None  # no pool: every image read
                 Runner.calls += 1
                 with torch.no_grad():
                     return model(*inputs, check_values=False)

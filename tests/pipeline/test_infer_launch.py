@@ -117,10 +117,10 @@ class TestViewsInFlight:
 
         real_load = read_mod.load_item
 
-        def load(ds, index, pin, model=None):
+        def load(ds, index, pin, model=None, needed=None):
             if ds.items[index][1] == 2:
                 raise SceneFormatError("images/00000002.png", "not an image (test)")
-            return real_load(ds, index, pin, model)
+            return real_load(ds, index, pin, model, needed)
 
         monkeypatch.setattr(read_mod, "load_item", load)
         model = build_model(load_checkpoint(ckpt), backend="torch").eval()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
 import pytest
 import torch
 
@@ -306,3 +307,110 @@ class TestPackedInputs:
         assert sorted(state.inputs["idx"].long().tolist()) == sorted(set(state.inputs["idx"].long().tolist()))
         assert state.inputs["idx"].tolist() == packed[-3:].tolist()
         g.close()
+
+
+class TestImagesNeeded:
+    """With the pool made, an item's pass reads its reference and its new views' images only,
+    so the reading threads stack just those (FeaturePool.images_needed)."""
+
+    SCHEDULE = [[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 0], [4, 0, 1]]
+
+    @pytest.mark.parametrize("slots", [3, 4, 5])
+    def test_new_positions_are_what_assign_gives(self, slots):
+        rng = np.random.default_rng(slots)
+        schedule = [list(rng.choice(9, 3, replace=False)) for _ in range(20)]
+        fs = FeatureSlots(schedule, slots)
+        plan = fs.new_positions()
+        assert fs.computed == 0  # the policy itself is untouched
+        for step in range(len(schedule)):
+            assert plan[step] == tuple(pos for pos, _ in fs.assign(step)[1])
+
+    def test_none_until_the_pool_is_made_then_the_reference_and_the_new_views(self):
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+        assert pool.images_needed(0) is None and pool.images_needed(3) is None
+        first = _extract(torch.zeros(1, 3, 4, 6))
+        assert pool.make(first, _item(self.SCHEDULE[0])[0], torch.device("cpu"))
+        assert [pool.images_needed(k) for k in range(5)] == [(0, 1, 2), (0, 2), (0, 2), (0,), (0,)]
+        assert pool.images_needed(5) is None and pool.images_needed(-1) is None
+
+    def test_a_disabled_pool_needs_every_image(self):
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1)
+        assert not pool.make(_extract(torch.zeros(1, 3, 4, 6)), _item(self.SCHEDULE[0])[0], torch.device("cpu"))
+        assert pool.images_needed(1) is None
+
+    def test_the_runner_checks_the_images_read(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g(*_item(self.SCHEDULE[0]), step=0)
+        images = _item(self.SCHEDULE[1])
+        lean = images[0].clone()
+        lean[0, 1] = float("nan")  # view 2: held by the pool, not read
+        g(lean, *images[1:], step=1, images_read=pool.images_needed(1))
+        assert all(not torch.isnan(m).any() for m in pool.maps)  # nothing unread reached the pool
+        with pytest.raises(RuntimeError, match=r"reads images \[0, 2\], only \[0\] were read"):
+            g(*_item(self.SCHEDULE[2]), step=2, images_read=(0,))
+        g.close()
+
+    def test_an_item_read_in_part_never_reaches_the_whole_network(self, fake_cuda):
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        model = _Model()
+        pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+        g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+        g(*_item(self.SCHEDULE[0]), step=0)
+        with pytest.raises(RuntimeError, match="reached the whole network"):
+            g(*_item(self.SCHEDULE[1], size=(8, 6)), step=1, images_read=(0, 2))  # another size: no pool
+        g.close()
+
+    def test_load_item_reads_and_stacks_only_those(self, scene, model_and_item):
+        from aramvs.pipeline._infer_read import load_item, open_scene
+        from aramvs.pipeline.infer import InferConfig
+
+        model, _ = model_and_item
+        ds = open_scene(scene, scene.parent / "unused_out", InferConfig(num_src=2))
+        full = load_item(ds, 1, False, model)
+        reads = []
+        real = ds.image_reader
+
+        def counting(path):
+            reads.append(path.name)
+            return real(path)
+
+        ds.image_reader = counting
+        lean = load_item(ds, 1, False, model, needed=lambda: (0, 2))
+        paths = ds.image_paths(1)
+        assert sorted(reads) == sorted([paths[0].name, paths[2].name])
+        assert lean["images_read"] == (0, 2) and "images_read" not in full
+        for k in (0, 2):
+            assert torch.equal(lean["images"][k], full["images"][k])
+        assert not lean["images"][1].any()  # not read: zeros off page-locked memory
+        np.testing.assert_array_equal(lean["reference_image"], full["reference_image"])
+        assert lean["camera_error"] == full["camera_error"]
+        ds.image_reader = real
+        assert "images_read" not in load_item(ds, 1, False, model, needed=lambda: None)
+
+    def test_the_reader_asks_for_each_items_step(self, scene, model_and_item):
+        from aramvs.pipeline._infer_read import open_scene, reader
+        from aramvs.pipeline.infer import InferConfig
+
+        model, _ = model_and_item
+        ds = open_scene(scene, scene.parent / "unused_out", InferConfig(num_src=2))
+        todo = [4, 1, 3, 0, 2, 5]
+        pool = FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], 1 << 30)
+        asked = []
+
+        def needed(step):
+            asked.append(step)
+            return (0,) if step % 2 else None
+
+        r = reader(ds, todo, False, 2, model, needed=needed)
+        got = [(i, item.get("images_read")) for i, item in r]
+        r.close()
+        assert [i for i, _ in got] == todo and sorted(asked) == list(range(6))
+        assert [read for _, read in got] == [None, (0,), None, (0,), None, (0,)]
+        assert pool.images_needed(0) is None  # not made: the reader would read every image
