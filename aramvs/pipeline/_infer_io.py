@@ -121,6 +121,11 @@ class Prefetcher:
         workers: threads loading items at once (when ``depth > 0``; at most ``depth + 1``
             are useful). One thread decoding the new images of each reference could not
             keep up with the network on a GPU.
+
+    The first item is read alone, the others only once it is there: read side by side with
+    eight others, its images waited behind theirs for the decoders and the cores (on the
+    2-core CPU, 1 + 6 views of dtu_scan24 at 1280x960 with eight readers: 2.29 s until the
+    first item, against 0.21 s read alone).
     """
 
     def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
@@ -130,6 +135,7 @@ class Prefetcher:
         n = max(1, min(int(workers), self._depth + 1))
         self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
+        self._first = True  # until the first item is there, it is read alone
 
     def start(self) -> None:
         """Start the first reads now, before the iteration asks for them (to overlap them
@@ -138,7 +144,7 @@ class Prefetcher:
             self._fill()
 
     def _fill(self) -> None:
-        while self._todo and len(self._ahead) < self._depth + 1:
+        while self._todo and len(self._ahead) < (1 if self._first else self._depth + 1):
             i = self._todo.popleft()
             self._ahead.append((i, self._pool.submit(self._load, i)))
 
@@ -151,6 +157,10 @@ class Prefetcher:
         while self._todo or self._ahead:
             self._fill()
             i, fut = self._ahead.popleft()
+            if self._first:  # the first item is there (or failed): the others start now
+                fut.exception()
+                self._first = False
+                self._fill()
             yield i, fut.result()  # a read error is raised here, at its own view
 
     def close(self) -> None:

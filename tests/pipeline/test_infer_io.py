@@ -224,6 +224,42 @@ class TestPrefetcher:
         p.close()
         assert most[0] >= 2  # loads overlapped
 
+    def test_the_first_item_is_read_alone(self):
+        """Nothing else is read while the first item is (its reads would wait behind theirs);
+        then the others side by side."""
+        events, lock = [], threading.Lock()
+
+        def load(i):
+            with lock:
+                events.append(("start", i))
+            time.sleep(0.05 if i == 0 else 0.02)
+            with lock:
+                events.append(("end", i))
+            return i
+
+        p = Prefetcher(load, range(6), depth=3, workers=3)
+        p.start()
+        time.sleep(0.02)
+        with lock:
+            assert events == [("start", 0)]  # started at once, alone
+        assert [i for i, _ in p] == list(range(6))
+        p.close()
+        assert events[:2] == [("start", 0), ("end", 0)]
+        starts = [i for kind, i in events[2:5] if kind == "start"]
+        assert len(starts) >= 2  # the next ones side by side
+
+    def test_a_failed_first_item_surfaces_and_the_others_follow(self):
+        def load(i):
+            if i == 0:
+                raise ValueError("view 0 is broken")
+            return i
+
+        p = Prefetcher(load, range(3), depth=2, workers=2)
+        it = iter(p)
+        with pytest.raises(ValueError, match="view 0"):
+            next(it)
+        p.close()
+
     def test_a_read_error_surfaces_at_its_own_item(self):
         def load(i):
             if i == 2:
