@@ -122,10 +122,13 @@ class Prefetcher:
             are useful). One thread decoding the new images of each reference could not
             keep up with the network on a GPU.
 
-    The first item is read alone, the others only once it is there: read side by side with
-    eight others, its images waited behind theirs for the decoders and the cores (on the
-    2-core CPU, 1 + 6 views of dtu_scan24 at 1280x960 with eight readers: 2.29 s until the
-    first item, against 0.21 s read alone).
+    The reads ramp up: the first item is read alone, and each item taken lets one more be
+    read ahead (up to ``depth + 1``). Read side by side with eight others, the first item's
+    images waited behind theirs for the decoders and the cores (on the 2-core CPU, 1 + 6 views
+    of dtu_scan24 at 1280x960 with eight readers: 2.29 s until the first item, against
+    0.18 s read alone); and the eight read all at once after it slowed the first view, whose
+    host work they shared the cores and the interpreter lock with (bench/RESULTS.md,
+    thirty-fourth session).
     """
 
     def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
@@ -135,7 +138,7 @@ class Prefetcher:
         n = max(1, min(int(workers), self._depth + 1))
         self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
-        self._first = True  # until the first item is there, it is read alone
+        self._taken = 0  # items handed out: as many (at least one) may be read ahead
 
     def start(self) -> None:
         """Start the first reads now, before the iteration asks for them (to overlap them
@@ -144,7 +147,7 @@ class Prefetcher:
             self._fill()
 
     def _fill(self) -> None:
-        while self._todo and len(self._ahead) < (1 if self._first else self._depth + 1):
+        while self._todo and len(self._ahead) < min(self._depth + 1, max(1, self._taken)):
             i = self._todo.popleft()
             self._ahead.append((i, self._pool.submit(self._load, i)))
 
@@ -157,10 +160,9 @@ class Prefetcher:
         while self._todo or self._ahead:
             self._fill()
             i, fut = self._ahead.popleft()
-            if self._first:  # the first item is there (or failed): the others start now
-                fut.exception()
-                self._first = False
-                self._fill()
+            fut.exception()  # the item is there (or failed): one more may be read ahead
+            self._taken += 1
+            self._fill()
             yield i, fut.result()  # a read error is raised here, at its own view
 
     def close(self) -> None:
