@@ -122,13 +122,11 @@ class Prefetcher:
             are useful). One thread decoding the new images of each reference could not
             keep up with the network on a GPU.
 
-    The reads ramp up: the first item is read alone, and each item taken lets one more be
-    read ahead (up to ``depth + 1``). Read side by side with eight others, the first item's
-    images waited behind theirs for the decoders and the cores (on the 2-core CPU, 1 + 6 views
-    of dtu_scan24 at 1280x960 with eight readers: 2.29 s until the first item, against
-    0.18 s read alone); and the eight read all at once after it slowed the first view, whose
-    host work they shared the cores and the interpreter lock with (bench/RESULTS.md,
-    thirty-fourth session).
+    All ``depth + 1`` reads start at once. Reading the first item alone first (on the 2-core
+    CPU 0.18 s until it is there, against 2.29 s beside eight others), then the rest at once
+    or one more per item taken, was tried and removed: the loop waited less for the first
+    item, but the reads then shared the cores and the interpreter lock with the first view,
+    and the whole command was no faster (bench/RESULTS.md, thirty-fourth session, calls 5 and 6).
     """
 
     def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
@@ -138,7 +136,6 @@ class Prefetcher:
         n = max(1, min(int(workers), self._depth + 1))
         self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
-        self._taken = 0  # items handed out: as many (at least one) may be read ahead
 
     def start(self) -> None:
         """Start the first reads now, before the iteration asks for them (to overlap them
@@ -147,7 +144,7 @@ class Prefetcher:
             self._fill()
 
     def _fill(self) -> None:
-        while self._todo and len(self._ahead) < min(self._depth + 1, max(1, self._taken)):
+        while self._todo and len(self._ahead) < self._depth + 1:
             i = self._todo.popleft()
             self._ahead.append((i, self._pool.submit(self._load, i)))
 
@@ -160,9 +157,6 @@ class Prefetcher:
         while self._todo or self._ahead:
             self._fill()
             i, fut = self._ahead.popleft()
-            fut.exception()  # the item is there (or failed): one more may be read ahead
-            self._taken += 1
-            self._fill()
             yield i, fut.result()  # a read error is raised here, at its own view
 
     def close(self) -> None:

@@ -172,16 +172,15 @@ class TestPrefetcher:
             seen.append((i, threading.get_ident() != main))
             return i
 
-        p = Prefetcher(load, range(6), depth=2)
+        p = Prefetcher(load, range(5), depth=2)
         it = iter(p)
         assert next(it) == (0, 0)
-        assert next(it) == (1, 1)  # the reads ramp up: one ahead after the first item, two after the second
         deadline = time.time() + 5
-        while len(seen) < 4 and time.time() < deadline:
+        while len(seen) < 3 and time.time() < deadline:
             time.sleep(0.01)
-        assert [i for i, _ in seen][:4] == [0, 1, 2, 3]  # two read ahead of the one in use
+        assert [i for i, _ in seen][:3] == [0, 1, 2]  # two read ahead of the one in use
         assert all(other for _, other in seen)
-        assert [i for i, _ in it] == [2, 3, 4, 5]
+        assert [i for i, _ in it] == [1, 2, 3, 4]
         p.close()
 
     def test_start_reads_before_the_iteration(self):
@@ -224,48 +223,6 @@ class TestPrefetcher:
         assert [i for i, _ in p] == list(range(9))
         p.close()
         assert most[0] >= 2  # loads overlapped
-
-    def test_the_first_item_is_read_alone_then_the_reads_ramp_up(self):
-        """Nothing else is read while the first item is (its reads would wait behind theirs);
-        then one more item ahead for each item taken, up to depth + 1."""
-        events, lock = [], threading.Lock()
-
-        def load(i):
-            with lock:
-                events.append(("start", i))
-            time.sleep(0.05 if i == 0 else 0.02)
-            with lock:
-                events.append(("end", i))
-            return i
-
-        p = Prefetcher(load, range(8), depth=3, workers=4)
-        p.start()
-        time.sleep(0.02)
-        with lock:
-            assert events == [("start", 0)]  # started at once, alone
-        got, started_when = [], []
-        for i, _ in p:
-            got.append(i)
-            time.sleep(0.06)  # the loop's work on the item
-            with lock:
-                started_when.append(sum(kind == "start" for kind, _ in events))
-        p.close()
-        assert got == list(range(8))
-        assert events[:2] == [("start", 0), ("end", 0)]
-        # items started while item k is in use: 1 + 1, then one more ahead each time
-        assert started_when[:4] == [2, 4, 6, 8]
-
-    def test_a_failed_first_item_surfaces_and_the_others_follow(self):
-        def load(i):
-            if i == 0:
-                raise ValueError("view 0 is broken")
-            return i
-
-        p = Prefetcher(load, range(3), depth=2, workers=2)
-        it = iter(p)
-        with pytest.raises(ValueError, match="view 0"):
-            next(it)
-        p.close()
 
     def test_a_read_error_surfaces_at_its_own_item(self):
         def load(i):
