@@ -347,6 +347,8 @@ class TestImagesNeeded:
         pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
         g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
         g(*_item(self.SCHEDULE[0]), step=0)
+        for m in pool.maps:  # the slots not yet written hold whatever the allocator gave (NaNs too)
+            m.nan_to_num_(0.0)
         images = _item(self.SCHEDULE[1])
         lean = images[0].clone()
         lean[0, 1] = float("nan")  # view 2: held by the pool, not read
