@@ -288,7 +288,20 @@ class TestReadResized:
             read_resized(plan_image((48, 80), max_size=40, multiple=8), path)
 
 
-class TestBuildItemResized:
+def _item_views(root, rng, n: int):
+    """``n`` random 80x48 PNGs under ``root``, the plan that halves them (padded to 16), and
+    their cameras: (paths, plan, Ks, Es) for :func:`build_item`."""
+    paths = []
+    for k in range(n):
+        paths.append(root / f"{k}.png")
+        cv2.imwrite(str(paths[-1]), (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8))
+    plan = plan_image((48, 80), max_size=40, multiple=16)
+    return paths, plan, [np.diag([50.0, 50.0, 1.0])] * n, [np.eye(4)] * n
+
+
+class TestBuildItemReads:
+    """build_item from pre-resized images (resized=) and from some of its images (only=)."""
+
     def test_the_same_item_from_resized_images(self, tmp_path, rng):
         from functools import partial
 
@@ -296,12 +309,7 @@ class TestBuildItemResized:
 
         from aramvs.data._items import build_item
 
-        paths = []
-        for k in range(3):
-            paths.append(tmp_path / f"{k}.png")
-            cv2.imwrite(str(paths[-1]), (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8))
-        plan = plan_image((48, 80), max_size=40, multiple=16)
-        Ks, Es = [np.diag([50.0, 50.0, 1.0])] * 3, [np.eye(4)] * 3
+        paths, plan, Ks, Es = _item_views(tmp_path, rng, 3)
         kw = dict(view_id=0, scene="s", plan_kw={}, plan=plan)
         a = build_item(paths, Ks, Es, (1.0, 2.0), **kw)
         b = build_item(paths, Ks, Es, (1.0, 2.0), read=partial(read_resized, plan), resized=True, **kw)
@@ -321,12 +329,7 @@ class TestBuildItemResized:
 
         if pin and not torch.cuda.is_available():
             pytest.skip("page-locked memory needs CUDA")
-        paths = []
-        for k in range(4):
-            paths.append(tmp_path / f"{k}.png")
-            cv2.imwrite(str(paths[-1]), (rng.uniform(0, 255, (48, 80, 3))).astype(np.uint8))
-        plan = plan_image((48, 80), max_size=40, multiple=16)
-        Ks, Es = [np.diag([50.0, 50.0, 1.0])] * 4, [np.eye(4)] * 4
+        paths, plan, Ks, Es = _item_views(tmp_path, rng, 4)
         kw = dict(view_id=0, scene="s", plan_kw={}, plan=plan, pin_images=pin)
         full = build_item(paths, Ks, Es, (1.0, 2.0), **kw)
         read = []
