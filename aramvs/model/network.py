@@ -75,6 +75,12 @@ class ARAIMVSNet(nn.Module):
         """
         return self.features(images)
 
+    def feature_shapes(self, height: int, width: int) -> list[tuple[int, int, int]]:
+        """The (C_k, H/s_k, W/s_k) of :meth:`extract_features`'s four maps for one image of
+        ``height`` x ``width`` (multiples of ``config.image_multiple``), coarse to fine:
+        their size known before any is computed (inference plans its feature pool with it)."""
+        return [(c, height // s, width // s) for c, s in zip(self.config.feature_channels, STAGE_STRIDES)]
+
     def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, extrinsics: torch.Tensor,
                 depth_range: torch.Tensor, *, num_stages: int = 4,
                 features: list[torch.Tensor] | None = None, check_values: bool = True) -> dict:

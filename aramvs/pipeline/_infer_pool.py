@@ -35,10 +35,11 @@ class FeaturePool:
         schedule: the view ids of each item of the run, in the order of the steps.
         budget_bytes: the most device memory the pool may take.
 
-    The pool is made on the first :meth:`prepare` (the maps' sizes are known once one image's
-    are computed), for that call's image size; :attr:`disabled` says why it was not (too
-    small a budget to hold more than one item's views), and the runner then runs the plain
-    network.
+    The pool is made by :meth:`make` at the first view (the maps' sizes are known once one
+    image's are computed), for that call's image size; :attr:`disabled` says why it was not
+    (too small a budget to hold more than one item's views), and the runner then runs the
+    plain network. :meth:`plan`, called before the first view with the maps' predicted size,
+    lets :meth:`images_needed` answer from the first read on.
     """
 
     def __init__(self, extract, schedule: Sequence[Sequence[int]], budget_bytes: int):
@@ -53,8 +54,10 @@ class FeaturePool:
         self.image_shape: tuple[int, ...] | None = None
         self.disabled: str | None = None
         self._distinct = FeatureSlots.distinct_views(self.schedule)
-        # per step, the positions of the images the pool's path reads (set once it is made)
+        # per step, the positions of the images the pool's path reads (set once it is planned or made)
         self._needed: list[tuple[int, ...]] | None = None
+        self._planned: tuple | None = None  # (image shape, slots) of plan()
+        self.replanned = False  # make() found other maps or less memory than plan() assumed
 
     @property
     def nbytes(self) -> int:
@@ -65,19 +68,65 @@ class FeaturePool:
         """Whether the pool takes an item of ``images`` [1, N, 3, H, W] (its first item's size,
         or any while it is not made yet): not where the run uses no more views than one item
         has (nothing would be reused)."""
-        if self.disabled is not None or self._distinct <= images.shape[1]:
+        return self._serves(images.shape[1], tuple(images.shape[2:]))
+
+    def _serves(self, views: int, image_shape: tuple[int, ...]) -> bool:
+        if self.disabled is not None or self._distinct <= views:
             return False
-        return self.image_shape is None or tuple(images.shape[2:]) == self.image_shape
+        return self.image_shape is None or image_shape == self.image_shape
 
     def images_needed(self, step: int) -> tuple[int, ...] | None:
         """The positions of item ``step``'s images that its pass through the pool reads (the
         reference, and the views whose maps it computes): the reading threads need not stack
-        the others. None while the pool is not made (or could not be): every image is read.
-        Safe to call from any thread."""
+        the others. None while the pool is neither planned (:meth:`plan`) nor made, or where
+        it could not be: every image is read. Safe to call from any thread; where :meth:`make`
+        plans again (:attr:`replanned`), an item read by the plan before may lack images,
+        which :meth:`reads_enough` tells."""
         needed = self._needed
         if needed is None or self.disabled is not None or not 0 <= step < len(needed):
             return None
         return needed[step]
+
+    def reads_enough(self, step: int, images_shape: tuple[int, ...], images_read: tuple[int, ...] | None) -> bool:
+        """Whether item ``step``, of images of ``images_shape`` (N, 3, H, W) with only the
+        positions ``images_read`` read (None: all), holds every image its pass reads: through
+        the pool its reference and new views (:meth:`images_needed`), else (another size, the
+        pool disabled) all of them."""
+        if images_read is None:
+            return True
+        need = self.images_needed(step) if self._serves(images_shape[0], tuple(images_shape[1:])) else None
+        return need is not None and set(need) <= set(images_read)
+
+    def plan(self, image_shape: tuple[int, ...], per_image: int, views: int) -> bool:
+        """Plan the pool before its first maps exist, so that the reading threads stack only
+        the images each pass reads from the first items on (the first view's reads ahead
+        then copy and pin one or two images an item instead of all of them).
+
+        Args:
+            image_shape: the network's input image (3, H, W).
+            per_image: the bytes of one image's maps, as predicted (the model's
+                ``feature_shapes`` at the autocast dtype).
+            views: the most views an item has.
+
+        Returns:
+            Whether it was planned (False: the budget holds no more than one item's views;
+            :meth:`make` then decides). :meth:`make` keeps the plan where the first maps give
+            the pool as many slots (the images to read follow from the slots and the
+            schedule alone), and plans again otherwise (:attr:`replanned`).
+        """
+        if self.maps is not None or self.disabled is not None or per_image <= 0:
+            return False
+        slots = min(self._distinct, self.budget_bytes // per_image)
+        if slots < views + 1 or self._distinct <= views:
+            return False
+        self._set_slots(FeatureSlots(self.schedule, slots))
+        self._planned = (tuple(image_shape), slots)
+        return True
+
+    def _set_slots(self, policy: FeatureSlots) -> None:
+        # the plan first: a reading thread may ask images_needed meanwhile
+        self._needed = [tuple(sorted({0, *new})) for new in policy.new_positions()]
+        self.slots = policy
 
     def store(self, maps: list[torch.Tensor], slot: torch.Tensor) -> None:
         """Write one image's maps (``[1, C_k, h_k, w_k]`` each) into slot ``slot`` ([1] int64,
@@ -92,20 +141,25 @@ class FeaturePool:
 
     def make(self, first: list[torch.Tensor], images: torch.Tensor, device: torch.device) -> bool:
         """Size and allocate the pool from one image's maps ``first``; False (and
-        :attr:`disabled` set) if it could hold no more than one item's views."""
+        :attr:`disabled` set) if it could hold no more than one item's views. A :meth:`plan`
+        made for this image size and as many slots is kept (its :meth:`images_needed` are the
+        pool's); else the slots are planned again here (:attr:`replanned`)."""
         self.image_shape = tuple(images.shape[2:])
         n = images.shape[1]
         per_image = sum(m.numel() * m.element_size() for m in first)
         slots = min(self._distinct, self.budget_bytes // per_image)
         if device.type == "cuda":
             slots = min(slots, int(POOL_FREE_SHARE * torch.cuda.mem_get_info(device)[0]) // per_image)
+        planned = self._planned
+        if planned is not None and planned != (self.image_shape, slots):
+            self.replanned = True
         if slots < n + 1:
             self.disabled = (f"a feature pool of {self.budget_bytes >> 20} MiB holds {slots} views' maps "
                              f"({per_image / 2**20:.1f} MiB each), not more than one item's {n}")
+            self.slots = self._needed = None  # a plan made before is void
             return False
-        slots_policy = FeatureSlots(self.schedule, slots)
-        self._needed = [tuple(sorted({0, *new})) for new in slots_policy.new_positions()]
-        self.slots = slots_policy
+        if planned is None or self.replanned:
+            self._set_slots(FeatureSlots(self.schedule, slots))
         self._perms = [_physical(m) for m in first]
         self.maps = [torch.empty((slots,) + tuple(m.permute(p).shape[1:]), dtype=m.dtype, device=m.device)
                      for m, p in zip(first, self._perms)]

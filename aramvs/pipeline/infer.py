@@ -38,7 +38,7 @@ from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import Writer
 from aramvs.pipeline._infer_memory import MemoryGuard
 from aramvs.pipeline._infer_outputs import log_record, view_arrays, view_writes
-from aramvs.pipeline._infer_read import open_scene, reader as start_reader
+from aramvs.pipeline._infer_read import load_item, open_scene, reader as start_reader
 
 
 # reading threads at most (and as many image decoders), whatever the writers: a view needs about
@@ -316,6 +316,10 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
             for step, (i, item) in enumerate(reader):
                 clock["read_wait"] += time.perf_counter() - t_wait
                 vid = ds.items[i][1]
+                if pool is not None and not pool.reads_enough(step, item["images"].shape, item.get("images_read")):
+                    # read ahead by the pool's plan before the first view made it otherwise
+                    # (FeaturePool.replanned): read again, whole
+                    item = load_item(ds, i, pin, model)
                 n, _, H, W = item["images"].shape
                 try:
                     # once per shape; every view while the feature cache may have grown
@@ -388,7 +392,18 @@ def _feature_pool(model, ds, todo: list[int], config: InferConfig, device: torch
     from aramvs.pipeline._infer_pool import FeaturePool
 
     budget = _feature_budget(model, config, device)
-    return FeaturePool(model.extract_features, [ds.view_ids(i) for i in todo], budget) if budget else None
+    if not budget:
+        return None
+    schedule = [ds.view_ids(i) for i in todo]
+    pool = FeaturePool(model.extract_features, schedule, budget)
+    if todo and hasattr(model, "feature_shapes"):
+        # planned now from the maps' predicted size, so that the first view's reads ahead
+        # stack only what their passes read (the pool, made at the first view, checks it)
+        H, W = ds.plan(todo[0]).out_hw
+        elem = 2 if config.amp == "bf16" else next(model.parameters()).element_size()
+        per_image = sum(c * h * w for c, h, w in model.feature_shapes(H, W)) * elem
+        pool.plan((3, H, W), per_image, max(len(v) for v in schedule))
+    return pool
 
 
 def _graphed(model, config: InferConfig, device: torch.device, on_view, pool):

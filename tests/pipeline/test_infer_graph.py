@@ -29,7 +29,7 @@ class TestGraphChoice:
         model, _ = model_and_item
         made = []
         monkeypatch.setattr(graph_mod, "GraphedNetwork", lambda m, amp, dev, pool: made.append((m, amp, dev, pool)) or "g")
-        ds = SimpleNamespace(view_ids=lambda i: [i, i + 1])
+        ds = SimpleNamespace(view_ids=lambda i: [i, i + 1], plan=lambda i: SimpleNamespace(out_hw=(128, 192)))
         cuda, cpu = torch.device("cuda"), torch.device("cpu")
         cfg = InferConfig(amp="bf16", feature_cache_mib=0)
 

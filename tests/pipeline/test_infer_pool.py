@@ -5,6 +5,7 @@ network's."""
 from __future__ import annotations
 
 import random
+import time
 
 import numpy as np
 import pytest
@@ -416,3 +417,146 @@ class TestImagesNeeded:
         assert [i for i, _ in got] == todo and sorted(asked) == list(range(6))
         assert [read for _, read in got] == [None, (0,), None, (0,), None, (0,)]
         assert pool.images_needed(0) is None  # not made: the reader would read every image
+
+
+class TestPoolPlan:
+    """The pool planned before the first view (FeaturePool.plan), so that the reading threads
+    stack only what each pass reads from the first items on; make() keeps the plan or plans
+    again, and the loop reads again an item that a stale plan left short (reads_enough)."""
+
+    SCHEDULE = TestImagesNeeded.SCHEDULE
+    PER_IMAGE = 600  # _extract's maps of a 4 x 6 image in float32
+    FIVE = [(0, 1, 2), (0, 2), (0, 2), (0,), (0,)]  # five slots: every view held once computed
+    FOUR = [(0, 1, 2), (0, 2), (0, 2), (0,), (0, 2)]  # four: view 1 evicted at item 2, so computed again at 4
+
+    def _needed(self, pool):
+        return [pool.images_needed(k) for k in range(len(self.SCHEDULE))]
+
+    def _make(self, pool):
+        return pool.make(_extract(torch.zeros(1, 3, 4, 6)), _item(self.SCHEDULE[0])[0], torch.device("cpu"))
+
+    def test_the_plan_is_the_made_pools(self):
+        pool = FeaturePool(_extract, self.SCHEDULE, 1 << 20)
+        assert pool.plan((3, 4, 6), self.PER_IMAGE, 3)
+        assert self._needed(pool) == self.FIVE and pool.maps is None
+        policy = pool.slots
+        assert self._make(pool) and not pool.replanned
+        assert pool.slots is policy and self._needed(pool) == self.FIVE and pool.slots.slots == 5
+
+    def test_other_slots_plan_again(self):
+        pool = FeaturePool(_extract, self.SCHEDULE, 4 * self.PER_IMAGE + 10)
+        assert pool.plan((3, 4, 6), self.PER_IMAGE // 4, 3)  # maps predicted too small: five slots
+        assert self._needed(pool) == self.FIVE
+        assert self._make(pool) and pool.replanned and pool.slots.slots == 4
+        assert self._needed(pool) == self.FOUR
+        shape = (3, 3, 4, 6)
+        assert not pool.reads_enough(4, shape, (0,))  # read by the plan: view 1 (position 2) missing now
+        assert pool.reads_enough(4, shape, (0, 2)) and pool.reads_enough(4, shape, None)
+        assert pool.reads_enough(3, shape, (0,))
+        assert not pool.reads_enough(1, (3, 3, 8, 6), (0, 2))  # another size: the whole network reads all
+
+    def test_a_plan_on_other_images_is_made_again(self):
+        pool = FeaturePool(_extract, self.SCHEDULE, 1 << 20)
+        assert pool.plan((3, 8, 6), self.PER_IMAGE, 3)
+        assert self._make(pool) and pool.replanned and self._needed(pool) == self.FIVE
+
+    def test_no_plan_where_the_budget_holds_one_item(self):
+        pool = FeaturePool(_extract, self.SCHEDULE, 3 * self.PER_IMAGE)
+        assert not pool.plan((3, 4, 6), self.PER_IMAGE, 3)
+        assert pool.images_needed(0) is None and pool.slots is None
+        assert not FeaturePool(_extract, [[0, 1, 2]], 1 << 20).plan((3, 4, 6), self.PER_IMAGE, 3)  # nothing reused
+        assert not FeaturePool(_extract, self.SCHEDULE, 1 << 20).plan((3, 4, 6), 0, 3)
+
+    def test_a_disabled_pool_voids_the_plan(self):
+        pool = FeaturePool(_extract, self.SCHEDULE, 2 * self.PER_IMAGE)
+        assert pool.plan((3, 4, 6), self.PER_IMAGE // 4, 3)
+        assert not self._make(pool) and pool.disabled is not None
+        assert pool.images_needed(1) is None and pool.slots is None
+        assert not pool.reads_enough(1, (3, 3, 4, 6), (0, 2)) and pool.reads_enough(1, (3, 3, 4, 6), None)
+
+    def test_the_models_feature_shapes(self, model_and_item):
+        model, _ = model_and_item
+        with torch.no_grad():
+            maps = model.extract_features(torch.rand(1, 3, 128, 192))
+        assert [tuple(m.shape[1:]) for m in maps] == model.feature_shapes(128, 192)
+
+
+@pytest.mark.filterwarnings("ignore:infer. the network's CUDA graph could not be captured")
+class TestPlannedReadsInInfer:
+    """infer_scene plans the pool before the first view: the items read ahead stack only what
+    their passes read, and where the pool, once made, has other slots the loop reads the items
+    left short again (the runner's eager pass from the pool stands in for the graphs)."""
+
+    def _run(self, scene, model, out, monkeypatch, shrink: int):
+        import aramvs.pipeline.infer as infer_mod
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        fake_cuda_graphs(monkeypatch)
+        per_image = sum(c * h * w for c, h, w in model.feature_shapes(128, 192)) * 4
+        monkeypatch.setattr(infer_mod, "_uses_graphs", lambda *a: True)
+        monkeypatch.setattr(infer_mod, "_feature_budget", lambda *a: 4 * per_image + 100)  # four of six views
+        real_shapes = model.feature_shapes
+        monkeypatch.setattr(model, "feature_shapes", lambda H, W: [(c // shrink, h, w) for c, h, w in real_shapes(H, W)],
+                            raising=False)
+        runners, reads, lean = [], [], []
+
+        class AfterTheReads(GraphedNetwork):
+            def __call__(self, *args, **kwargs):
+                # the first pass after every item was read (all six at once): all by the plan
+                deadline = time.monotonic() + 60
+                while len(lean) < 6 and time.monotonic() < deadline:
+                    time.sleep(0.005)
+                return super().__call__(*args, **kwargs)
+
+        def graphed(m, config, device, on_view, pool):
+            g = AfterTheReads(m, config.amp, device, pool)
+            g.failure = "stood in: eager from the pool"
+            runners.append(g)
+            return g
+
+        real_load = infer_mod.load_item
+
+        def load_again(*a, **k):
+            reads.append(a[1])
+            return real_load(*a, **k)
+
+        monkeypatch.setattr(infer_mod, "_graphed", graphed)
+        monkeypatch.setattr(infer_mod, "load_item", load_again)
+        import aramvs.pipeline._infer_read as read_mod
+
+        real_item = read_mod.load_item
+
+        def counting(ds, index, pin, model=None, needed=None):
+            item = real_item(ds, index, pin, model, needed)
+            lean.append(item.get("images_read"))
+            return item
+
+        monkeypatch.setattr(read_mod, "load_item", counting)
+        infer_scene(scene, model, out, InferConfig(num_src=2, io_threads=6), progress=False)
+        monkeypatch.undo()
+        return runners[0].pool, reads, lean
+
+    def test_a_right_plan_reads_lean_from_the_first_items(self, scene, model_and_item, tmp_path, monkeypatch):
+        from _pipelinefixtures import output_files
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        model, _ = model_and_item
+        pool, again, lean = self._run(scene, model, tmp_path / "planned", monkeypatch, shrink=1)
+        assert not pool.replanned and again == []
+        assert len(lean) == 6 and None not in lean and (0, 1, 2) in lean  # every item read by the plan
+        assert any(len(r) < 3 for r in lean)  # stacked in part
+        infer_scene(scene, model, tmp_path / "plain", InferConfig(num_src=2, feature_cache_mib=0), progress=False)
+        a, b = output_files(tmp_path / "plain"), output_files(tmp_path / "planned")
+        assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k.endswith(".pfm"))
+
+    def test_a_stale_plan_reads_again(self, scene, model_and_item, tmp_path, monkeypatch):
+        from _pipelinefixtures import output_files
+        from aramvs.pipeline.infer import InferConfig, infer_scene
+
+        model, _ = model_and_item
+        pool, again, _ = self._run(scene, model, tmp_path / "stale", monkeypatch, shrink=8)  # predicted too small
+        assert pool.replanned and pool.slots.slots == 4 and again  # some items read again, whole
+        infer_scene(scene, model, tmp_path / "plain", InferConfig(num_src=2, feature_cache_mib=0), progress=False)
+        a, b = output_files(tmp_path / "plain"), output_files(tmp_path / "stale")
+        assert a.keys() == b.keys() and all(a[k] == b[k] for k in a if k.endswith(".pfm"))
