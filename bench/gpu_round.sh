@@ -92,9 +92,15 @@
 # 1280 end to end, the defaults ("p": writer processes) against the writer threads ("t",
 # `--write-processes 0`) or N processes ("pN_K", run K), or with OVERLAY=DIR (bench/make_overlay.sh)
 # that tree's files with the writer threads ("o"), alternating; the files of p1 against t1 (and o1).
+# PART=17 [PROFILE=1] [PBACKEND=warp] [E2E=1] [RUNS="t1 o1 q1 t2 o2 q2 t3 o3 q3"] [OVERLAY=DIR] [OVERLAY2=DIR]
+# bash bench/gpu_round.sh SCENE   (thirty-fifth session): with PROFILE=1 bench/startup_profile.py in fresh
+# processes with the device's libraries loaded ahead or not (--prime off / main / thread, twice each,
+# --backend PBACKEND: torch where Warp is not installed yet), its rows to the summary; with E2E=1
+# `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees of OVERLAY ("o") and
+# OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of o1 and q1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 11 or 13 to 16}
+NAME=round${PART:?PART=1 to 11 or 13 to 17}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -450,6 +456,39 @@ elif [ "$PART" = 16 ]; then
   done
   [ -d "$root/o1" ] && [ -d "$root/t1" ] && agreement "$root/o1" "$root/t1"
   [ -d "$root/t1" ] && [ -d "$root/p1" ] && agreement "$root/t1" "$root/p1"
+elif [ "$PART" = 17 ]; then
+  scene=${1:?PART=17 needs the scene}
+  { echo "cores $(nproc), $(python3 --version 2>&1), opencv $(python3 -c 'import cv2; print(cv2.__version__)' 2>&1)"; } | tee -a "$sum"
+  if [ "${PROFILE:-1}" = 1 ]; then
+    for k in 1 2; do
+      for prime in off main thread; do
+        name="profile $prime $k"
+        step 120 "$name" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+          --backend "${PBACKEND:-warp}" --views 3 --prime "$prime" --json "$out/profile_${prime}_$k.json"
+        echo "$name:" >> "$sum"
+        sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| (CUDA|Warp|prime|waiting|scene|model|view|total)' >> "$sum"
+      done
+    done
+  fi
+  if [ "${E2E:-1}" = 1 ]; then
+    root=$(mktemp -d /tmp/e2e.XXXXXX)
+    step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+    for pair in "o:${OVERLAY:-}:/tmp/old" "q:${OVERLAY2:-}:/tmp/old2"; do  # the overlays' files over copies of this tree
+      IFS=: read -r tag dir copy <<< "$pair"
+      if [ -n "$dir" ]; then
+        rm -rf "$copy" && mkdir -p "$copy" && cp -r aramvs kernels bench "$copy"/ && cp -r "$dir"/. "$copy"/
+      fi
+    done
+    for run in ${RUNS:-t1 o1 q1 t2 o2 q2 t3 o3 q3}; do
+      pp=$PYTHONPATH
+      [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old
+      [ "${run#q}" != "$run" ] && pp=/tmp/site:/tmp/old2
+      PYTHONPATH=$pp e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
+        "${INFER[@]}" --write-processes 0
+    done
+    [ -d "$root/o1" ] && [ -d "$root/t1" ] && agreement "$root/o1" "$root/t1"
+    [ -d "$root/q1" ] && [ -d "$root/t1" ] && agreement "$root/q1" "$root/t1"
+  fi
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do

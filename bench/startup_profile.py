@@ -9,7 +9,9 @@ loading each Warp module the inference uses, opening the scene, loading the bund
 and moving it to the device, then the first views of the scene one by one (their network
 time, synchronised) with the feature cache as `aramvs infer` uses it. With ``--profile`` the
 first view runs under cProfile and the functions taking most of its time are printed
-(torch's convolutions, Warp's module loads and texture creation show up by name).
+(torch's convolutions, Warp's module loads and texture creation show up by name). With
+``--prime main|thread`` the device's libraries are loaded ahead (:func:`aramvs.ops.startup.prime_libraries`):
+the first view's network time against ``--prime off`` is what that takes off it.
 
   python -m bench.startup_profile SCENE --device cuda --amp bf16 --max-size 1280 [--json F]
 """
@@ -45,6 +47,10 @@ def main(argv=None) -> int:
     p.add_argument("--sync-debug", action="store_true",
                    help="CUDA: run the last view once more with torch's sync debug mode and list the "
                         "operations that made the host wait for the device (there should be none)")
+    p.add_argument("--prime", choices=("off", "main", "thread"), default="off",
+                   help="CUDA: the device's libraries loaded ahead (aramvs.ops.startup.prime_libraries): 'main' "
+                        "right after the context, one row per call; 'thread' on a thread from the top, as "
+                        "`aramvs infer` does (its rows: when it finished, and how long the first view waited for it)")
     p.add_argument("--json", default=None, help="write the rows here")
     args = p.parse_args(argv)
     if args.switch_interval is not None:
@@ -62,11 +68,30 @@ def main(argv=None) -> int:
     step("import torch")
     dev = torch.device(args.device)
     cuda = dev.type == "cuda"
+    primer, primed = None, {}
+    if cuda and args.prime == "thread":
+        import threading
+
+        from aramvs.ops.startup import prime_libraries
+
+        def prime():
+            prime_libraries(dev, args.amp, primed)
+            primed["finished, s since the script started"] = time.perf_counter() - T0
+
+        primer = threading.Thread(target=prime, daemon=True)
+        primer.start()
     if cuda:
         torch.cuda.init()
         torch.zeros(1, device=dev)
         torch.cuda.synchronize(dev)
         step("CUDA context (torch)")
+    if cuda and args.prime == "main":
+        from aramvs.ops.startup import prime_libraries
+
+        prime_libraries(dev, args.amp, primed)
+        for what, secs in primed.items():
+            rows.append((f"prime: {what}", secs))
+        step("prime: the rest")
     from aramvs.kernels import _launch
 
     if args.backend != "torch":
@@ -105,6 +130,11 @@ def main(argv=None) -> int:
     step("model to the device")
     todo = list(range(min(args.views, len(ds))))
     features = _feature_cache(model, ds, todo, cfg, dev)
+    if primer is not None:
+        primer.join()
+        step("waiting for the priming thread")
+        for what, secs in primed.items():
+            rows.append((f"prime thread: {what}", secs))
     prof_text = None
     split = []  # per view: the host's time queueing the pass, the device's time of it (ms)
     for step_i, i in enumerate(todo):

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from aramvs.errors import ConfigError, ResourceError
-from aramvs.ops.startup import load_kernels_async
+from aramvs.ops.startup import load_kernels_async, prime_libraries_async
 from aramvs.pipeline._infer_features import FeatureCache
 from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import Writer
@@ -237,6 +237,10 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     # Its Python and the loading of its library hold the interpreter lock for most of a second
     # on the GPU machines, which the main thread then waits for wherever it is: started after
     # the scene was opened, the wait moved to the model's move (bench/RESULTS.md, thirty-second session)
+    # cuDNN's and cuBLAS's libraries load meanwhile too, on a thread of their own (first: their
+    # loading lets go of the lock)
+    if hasattr(model, "extract_features"):  # the network (the plane sweep uses no cuDNN)
+        prime_libraries_async(device, config.amp)
     load_kernels_async(getattr(model, "backend", "torch"), device)
     ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
     scene = ds.scenes[0]

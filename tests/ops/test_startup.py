@@ -1,4 +1,4 @@
-"""aramvs.ops.startup: inference's Warp modules loaded on a background thread."""
+"""aramvs.ops.startup: inference's Warp modules and the device's libraries loaded on background threads."""
 from __future__ import annotations
 
 import subprocess
@@ -12,7 +12,7 @@ import torch
 from aramvs.errors import ConfigError
 from aramvs.kernels import _launch
 from aramvs.ops import homography_warp_variance
-from aramvs.ops.startup import load_kernels_async
+from aramvs.ops.startup import load_kernels_async, prime_libraries, prime_libraries_async
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -30,7 +30,7 @@ class TestLoadKernelsAsync:
         # in a fresh process, so that no earlier test has loaded the modules already
         script = textwrap.dedent("""
             from aramvs.kernels import _launch
-            from aramvs.ops.startup import load_kernels_async
+            from aramvs.ops.startup import load_kernels_async, prime_libraries, prime_libraries_async
             assert not _launch._loaded
             t = load_kernels_async("auto", "cpu")
             assert t is not None and t.daemon
@@ -59,3 +59,65 @@ class TestLoadKernelsAsync:
         expected = homography_warp_variance(ref, src, proj, proj.unsqueeze(1).expand(1, 2, 4, 4).contiguous(), depth,
                                             backend="torch")
         torch.testing.assert_close(out, expected)
+
+
+class TestPrimeLibraries:
+    def test_the_cpu_starts_nothing(self):
+        timings: dict = {}
+        prime_libraries("cpu", "bf16", timings)
+        assert timings == {}
+        assert prime_libraries_async("cpu") is None
+
+    def test_no_cuda_device_starts_nothing(self, monkeypatch):
+        monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+        assert prime_libraries_async("cuda") is None
+
+    def test_the_thread_swallows_errors(self, monkeypatch):
+        import aramvs.ops.startup as startup
+
+        monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+        monkeypatch.setattr(torch.cuda, "is_initialized", lambda: False)
+        seen = []
+
+        def failing(dev, amp, timings=None):
+            seen.append((dev, amp))
+            raise RuntimeError("no cuDNN here")
+
+        monkeypatch.setattr(startup, "prime_libraries", failing)
+        t = prime_libraries_async("cuda", "off")
+        assert t is not None and t.daemon
+        t.join(timeout=30)
+        assert not t.is_alive() and seen == [(torch.device("cuda", 0), "off")]
+
+    def test_infer_primes_for_the_network_only(self, monkeypatch, tmp_path):
+        import aramvs.pipeline.infer as infer_mod
+        from aramvs.eval.baselines import PlaneSweepMVS
+
+        calls = []
+        monkeypatch.setattr(infer_mod, "prime_libraries_async", lambda dev, amp: calls.append((str(dev), amp)))
+
+        class Stop(Exception):
+            pass
+
+        def stop(*a, **k):
+            raise Stop
+
+        monkeypatch.setattr(infer_mod, "open_scene", stop)
+        model = torch.nn.Module()
+        model.extract_features = lambda images: []
+        model.backend = "torch"
+        for m, want in ((model, [("cpu", "bf16")]), (PlaneSweepMVS(), [])):
+            calls.clear()
+            with pytest.raises(Stop):
+                infer_mod.infer_scene(tmp_path, m, tmp_path / "out", infer_mod.InferConfig(amp="bf16"
+                                      if m is model else "off"), progress=False)
+            assert calls == want
+
+    @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+    @pytest.mark.parametrize("amp", ["bf16", "off"])
+    def test_each_family_runs_on_cuda(self, amp):
+        timings: dict = {}
+        prime_libraries("cuda", amp, timings)
+        assert set(timings) == {"context and inputs", "conv2d", "conv_transpose2d", "conv3d", "conv_transpose3d",
+                                "linear", "synchronize"}
+        assert all(v >= 0 for v in timings.values())
