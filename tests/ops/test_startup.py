@@ -121,3 +121,40 @@ class TestPrimeLibraries:
         assert set(timings) == {"context and inputs", "conv2d", "conv_transpose2d", "conv3d", "conv_transpose3d",
                                 "linear", "synchronize"}
         assert all(v >= 0 for v in timings.values())
+
+
+class TestPreloadNative:
+    """Warp's native libraries loaded with the interpreter lock released, ahead of its own load
+    (aramvs.kernels._launch._preload_native)."""
+
+    @pytest.mark.skipif(not sys.platform.startswith("linux") or not _launch.available("cpu"),
+                        reason="Linux with Warp's CPU build")
+    def test_loaded_once_and_warp_initialises(self):
+        # in a fresh process: Warp is not loaded there yet
+        script = textwrap.dedent("""
+            import collections
+            from aramvs.kernels import _launch
+            paths = _launch._preload_native()
+            assert paths and all(p.endswith(("/bin/warp.so", "/bin/warp-clang.so")) for p in paths), paths
+            wp = _launch.warp()
+            assert wp.is_cpu_available()
+            maps = [line.split()[-1] for line in open("/proc/self/maps") if line.rstrip().endswith(".so")]
+            names = collections.defaultdict(set)
+            for m in maps:
+                if "/warp" in m:
+                    names[m.rsplit("/", 1)[-1]].add(m)
+            assert all(len(v) == 1 for v in names.values()) and set(names) >= {"warp.so"}, names
+            print("OK")
+        """)
+        r = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and r.stdout.strip().endswith("OK"), r.stderr
+
+    def test_nothing_without_warp(self, monkeypatch):
+        import importlib.util
+
+        monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
+        assert _launch._preload_native() == []
+
+    def test_nothing_off_linux(self, monkeypatch):
+        monkeypatch.setattr(sys, "platform", "darwin")
+        assert _launch._preload_native() == []
