@@ -233,10 +233,15 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
              "drain": 0.0, "setup_writers": time.perf_counter() - t_start}
     out, scene_dir = Path(out_dir), Path(scene_dir)
     _check_method(model, config)
-    # cuDNN's and cuBLAS's libraries load on a thread of their own while the scene is opened
-    # and read (their loading lets go of the interpreter lock; on CUDA the context starts there)
+    # Warp's import and kernel loading overlap with opening the scene and the first reads.
+    # Its Python and the loading of its library hold the interpreter lock for most of a second
+    # on the GPU machines, which the main thread then waits for wherever it is: started after
+    # the scene was opened, the wait moved to the model's move (bench/RESULTS.md, thirty-second session)
+    # cuDNN's and cuBLAS's libraries load meanwhile too, on a thread of their own (first: their
+    # loading lets go of the lock)
     if hasattr(model, "extract_features"):  # the network (the plane sweep uses no cuDNN)
         prime_libraries_async(device, config.amp)
+    load_kernels_async(getattr(model, "backend", "torch"), device)
     ds = open_scene(scene_dir, out, config, multiple=getattr(model, "size_multiple", 64))
     scene = ds.scenes[0]
     _prepare_output(out, scene_dir, scene, model.config, config, model_id, rank)
@@ -260,12 +265,6 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     pool = _feature_pool(model, ds, todo, config, device, on_view)
     reader = start_reader(ds, todo, pin, readers, model, needed=pool.images_needed if pool is not None else None)
     reader.start()
-    # Warp's import and kernel loading overlap with the first reads and the model's move. Its
-    # Python (unmarshalling its modules) holds the interpreter lock for most of a second on the
-    # GPU machines, which every other thread then waits for: started after the reads, the
-    # first items are decoded meanwhile (the decoders let go of the lock) instead of the scene
-    # being opened in the gaps it leaves (bench/RESULTS.md, thirty-second and thirty-fifth sessions)
-    load_kernels_async(getattr(model, "backend", "torch"), device)
     t_model = time.perf_counter()
     clock["setup_scene"] = t_model - t_start
     try:
