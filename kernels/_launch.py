@@ -1,10 +1,6 @@
 """Device, stream and dtype plumbing shared by every Warp launch.
 
-* Warp is initialised once, quietly, on first use. Its native libraries are loaded first by
-  a plain ``dlopen`` call through ctypes (:func:`_preload_native`), which lets go of the
-  interpreter lock while the loader maps and relocates them (a 300 MB ``warp.so``), instead
-  of ``ctypes.CDLL``'s own load that holds it, so that the other threads run meanwhile (the
-  scene being opened and read while Warp loads on its thread in `aramvs infer`).
+* Warp is initialised once, quietly, on first use.
 * Tensors cross as zero-copy views (``wp.from_torch`` on a detached, contiguous tensor: a
   view of a tensor that requires grad would otherwise create ``.grad`` as a side effect), as
   Warp's low-level array descriptors (``return_ctype=True``), not ``wp.array`` objects.
@@ -51,7 +47,6 @@ def warp():
     if _wp is None:
         with _lock:
             if _wp is None:
-                _preload_native()
                 import warp as wp
 
                 wp.config.log_level = wp.LOG_WARNING
@@ -66,41 +61,6 @@ def warp():
                     _init_muting_native_stderr(wp)
                 _wp = wp
     return _wp
-
-
-# Warp's native libraries, in the order its initialisation loads them
-_NATIVE = ("warp.so", "warp-clang.so")
-
-
-def _preload_native() -> list[str]:
-    """Load Warp's native libraries (Linux) with the interpreter lock released; Warp's own
-    ``ctypes.CDLL`` of them then finds them loaded. Returns the paths loaded; nothing where
-    Warp is not installed, on other systems, or where a load fails (Warp's own load then
-    reports it as it would without this)."""
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return []
-    try:
-        import ctypes
-        import importlib.util
-
-        spec = importlib.util.find_spec("warp")  # locates the package without importing it
-        if spec is None or not spec.submodule_search_locations:
-            return []
-        libc = ctypes.CDLL(None)
-        dlopen = libc.dlopen
-        dlopen.restype, dlopen.argtypes = ctypes.c_void_p, [ctypes.c_char_p, ctypes.c_int]
-    except (ImportError, OSError, AttributeError, ValueError):
-        return []
-    loaded = []
-    for folder in spec.submodule_search_locations:
-        for name in _NATIVE:
-            path = os.path.join(folder, "bin", name)
-            # ctypes' default mode, as Warp loads them (a foreign call: the lock is released)
-            if os.path.isfile(path) and dlopen(path.encode(), os.RTLD_NOW | os.RTLD_LOCAL):
-                loaded.append(path)
-    return loaded
 
 
 def _init_muting_native_stderr(wp) -> None:
