@@ -92,12 +92,15 @@
 # 1280 end to end, the defaults ("p": writer processes) against the writer threads ("t",
 # `--write-processes 0`) or N processes ("pN_K", run K), or with OVERLAY=DIR (bench/make_overlay.sh)
 # that tree's files with the writer threads ("o"), alternating; the files of p1 against t1 (and o1).
-# PART=17 [PROFILE=1] [PBACKEND=warp] [E2E=1] [RUNS="t1 o1 q1 t2 o2 q2 t3 o3 q3"] [OVERLAY=DIR] [OVERLAY2=DIR]
-# bash bench/gpu_round.sh SCENE   (thirty-fifth session): with PROFILE=1 bench/startup_profile.py in fresh
-# processes with the device's libraries loaded ahead or not (--prime off / main / thread, twice each,
-# --backend PBACKEND: torch where Warp is not installed yet), its rows to the summary; with E2E=1
-# `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees of OVERLAY ("o") and
-# OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of o1 and q1 against t1.
+# PART=17 [PROFILES="prime locks cprofile"] [PBACKEND=warp] [E2E=1] [RUNS="t1 o1 q1 ..."] [OVERLAY=DIR]
+# [OVERLAY2=DIR] bash bench/gpu_round.sh SCENE   (thirty-fifth session): the profiles named, in fresh
+# processes: "prime", bench/startup_profile.py with the device's libraries loaded ahead or not (--prime
+# off / main / thread, twice each; --backend PBACKEND, torch where Warp is not installed yet); "locks",
+# bench/lock_profile.py (the interpreter lock held by torch's CUDA start, the driver started first or
+# not, and by Warp's import; twice each); "cprofile", the first view under cProfile, the libraries primed
+# on a thread. Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
+# of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of
+# o1 and q1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 17}
@@ -459,17 +462,35 @@ elif [ "$PART" = 16 ]; then
 elif [ "$PART" = 17 ]; then
   scene=${1:?PART=17 needs the scene}
   { echo "cores $(nproc), $(python3 --version 2>&1), opencv $(python3 -c 'import cv2; print(cv2.__version__)' 2>&1)"; } | tee -a "$sum"
-  if [ "${PROFILE:-1}" = 1 ]; then
-    for k in 1 2; do
-      for prime in off main thread; do
-        name="profile $prime $k"
-        step 120 "$name" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
-          --backend "${PBACKEND:-warp}" --views 3 --prime "$prime" --json "$out/profile_${prime}_$k.json"
-        echo "$name:" >> "$sum"
-        sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| (CUDA|Warp|prime|waiting|scene|model|view|total)' >> "$sum"
-      done
-    done
-  fi
+  for what in ${PROFILES:-prime}; do
+    case $what in
+    prime)  # the first view with the device's libraries loaded ahead or not
+      for k in 1 2; do
+        for prime in off main thread; do
+          name="profile $prime $k"
+          step 120 "$name" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+            --backend "${PBACKEND:-warp}" --views 3 --prime "$prime" --json "$out/profile_${prime}_$k.json"
+          echo "$name:" >> "$sum"
+          sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| (CUDA|Warp|prime|waiting|scene|model|view|total)' >> "$sum"
+        done
+      done ;;
+    locks)  # the interpreter lock held by torch's CUDA start (the driver started first or not) and Warp's import
+      for k in 1 2; do
+        for drv in off on; do
+          name="locks $drv $k"
+          step 60 "$name" python3 -m bench.lock_profile --driver "$drv" --json "$out/locks_${drv}_$k.json"
+          echo "$name:" >> "$sum"
+          sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| [a-zA-Z]' | grep -v '^| step' >> "$sum"
+        done
+      done ;;
+    cprofile)  # cProfile of the first view, the libraries primed on a thread
+      step 120 "profile first view" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
+        --views 3 --prime thread --profile --json "$out/profile_first_view.json"
+      echo "profile first view (cProfile, prime thread):" >> "$sum"
+      sed -n "/^=== profile first view:/,\$p" "$log" | grep -E '^\| (CUDA|Warp|prime|waiting|view 0)|^ +[0-9]+ +[0-9.]+ ' \
+        | head -45 >> "$sum" ;;
+    esac
+  done
   if [ "${E2E:-1}" = 1 ]; then
     root=$(mktemp -d /tmp/e2e.XXXXXX)
     step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1

@@ -8,13 +8,17 @@ the first views are read, so the first view waits for what is left of it only. T
 thread's first launch takes the same locks (:mod:`aramvs.kernels._launch`) and so waits for
 a load in progress instead of starting a second one.
 
-:func:`prime_libraries_async` does the same for the libraries torch loads at the first use of
-an operation family on CUDA (cuDNN's for the 2D and 3D convolutions and deconvolutions,
-cuBLAS's for the linear layers): one tiny call of each on a stream of its own. Those calls
-release the interpreter lock while the libraries load, so they overlap Warp's import
-instead of waiting for it; the warm-up passes tried before (the whole network on stand-in
-inputs) made hundreds of calls, each waiting for the lock, and cost what they saved
-(bench/RESULTS.md, twenty-seventh to thirty-second sessions).
+:func:`prime_libraries_async` does the same for what torch loads at the first use of an
+operation on CUDA: the driver and the device's context (through libcuda's own calls,
+:func:`start_driver`), cuDNN's libraries for the 2D and 3D convolutions and deconvolutions,
+cuBLAS's for the linear layers, the batched 4 x 4 inverse, and the modules of torch's own
+kernels that the network's first pass launches (reductions, element-wise ops, sampling; each
+first launch loads its module, 10-40 ms apiece on the GPU machines: bench/RESULTS.md,
+thirty-fifth session). One tiny call each, on a stream of its own. Those calls release the
+interpreter lock while they load, so they overlap Warp's import instead of waiting for it;
+the warm-up passes tried before (the whole network on stand-in inputs) made hundreds of
+calls, each waiting for the lock, and cost what they saved (twenty-seventh to thirty-second
+sessions).
 
 A shorter thread switch interval while the load runs (0.2 ms, so that the threads opening the
 scene got the interpreter lock sooner from Warp's import) moved the wait from opening the scene
@@ -88,15 +92,42 @@ def _load(name: str) -> None:
         return
 
 
+def start_driver(index: int = 0) -> bool:
+    """Initialise the CUDA driver and retain device ``index``'s primary context (the one torch
+    and Warp use) through libcuda's own calls, which ctypes makes with the interpreter lock
+    released; torch's initialisation, which holds the lock, then finds both done.
+
+    Returns:
+        Whether both calls succeeded (False off Linux, where libcuda cannot be loaded, or
+        where a call fails; torch then starts them itself). The context stays retained for
+        the process's life, as torch keeps it.
+    """
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        cuda = ctypes.CDLL("libcuda.so.1")
+        dev, ctx = ctypes.c_int(), ctypes.c_void_p()
+        return (cuda.cuInit(0) == 0 and cuda.cuDeviceGet(ctypes.byref(dev), int(index)) == 0
+                and cuda.cuDevicePrimaryCtxRetain(ctypes.byref(ctx), dev) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
 def prime_libraries(device: torch.device | str, amp: str = "bf16", timings: dict | None = None) -> None:
-    """Load the libraries behind the network's operation families on a CUDA ``device``: one
-    tiny call each of a 2D and a 3D convolution and deconvolution (channels-last, in the
-    network's dtype) and of a linear layer, on a stream of its own, waited for.
+    """Load what the network's first pass would load on a CUDA ``device``: the driver and
+    the context (:func:`start_driver`, where torch has not started CUDA yet), then one tiny
+    call each of a 2D and a 3D convolution and deconvolution (channels-last, in the network's
+    dtype), a linear layer, a batched 4 x 4 inverse and torch's kernel families
+    (:func:`_torch_kernels`), on a stream of its own, waited for.
 
     Args:
         device: the CUDA device (a CPU device does nothing).
         amp: "bf16" (the calls in bfloat16, as autocast runs the convolutions) or "off" (float32).
-        timings: if given, filled with each call's seconds ("conv2d", ..., "linear").
+        timings: if given, filled with each step's seconds ("conv2d", ..., "torch kernels").
 
     Errors are raised (:func:`prime_libraries_async` swallows them).
     """
@@ -115,6 +146,9 @@ def prime_libraries(device: torch.device | str, amp: str = "bf16", timings: dict
             timings[name] = now - t
             t = now
 
+    if not torch.cuda.is_initialized():
+        start_driver(dev.index if dev.index is not None else 0)
+        done("driver and context (libcuda)")
     stream = torch.cuda.Stream(dev)
     with torch.no_grad(), torch.cuda.stream(stream):
         x2 = torch.zeros(1, 8, 16, 16, device=dev, dtype=dt).contiguous(memory_format=cl2)
@@ -132,9 +166,35 @@ def prime_libraries(device: torch.device | str, amp: str = "bf16", timings: dict
         done("conv_transpose3d")
         m = torch.zeros(16, 16, device=dev, dtype=dt)
         F.linear(m, m)
+        F.linear(m.float(), m.float())
         done("linear")
+        torch.linalg.inv(torch.eye(4, device=dev).expand(2, 4, 4))
+        done("inverse")
+        for x in (torch.ones(1, 4, 3, 8, 8, device=dev), torch.ones(1, 4, 3, 8, 8, device=dev, dtype=dt)):
+            _torch_kernels(x)
+        done("torch kernels")
     stream.synchronize()
     done("synchronize")
+
+
+def _torch_kernels(t: torch.Tensor) -> None:
+    """One call of each of torch's kernel families the network's pass launches, on ``t``
+    [1, C, D, H, W] (its dtype's instantiations live in the same modules as the others')."""
+    F = torch.nn.functional
+    plane = t[:, :, 0]  # [1, C, H, W]
+    t.amin(2), t.amax(2), t.sum(2), t.abs(), torch.minimum(t, t), torch.isfinite(t).all(), t.mean()
+    torch.softmax(t, 2), torch.cat([t, t], 1), torch.where(t > 0, t, -t), t.clamp(0, 1), torch.exp(t)
+    torch.rsqrt(t), torch.relu_(t.clone()), torch.sqrt(t), t * t + t, (t / 2).floor()
+    idx = torch.zeros(1, 4, 1, 8, 8, dtype=torch.long, device=t.device)
+    t.gather(2, idx), t.index_select(2, idx[0, 0, 0, 0, :1])
+    torch.linspace(0, 1, 8, device=t.device, dtype=t.dtype), torch.arange(8, device=t.device)
+    F.batch_norm(plane, torch.zeros(4, device=t.device), torch.ones(4, device=t.device), training=False)
+    grid = torch.zeros(1, 8, 8, 2, device=t.device, dtype=t.dtype)
+    F.grid_sample(plane, grid, align_corners=True)
+    F.grid_sample(t, torch.zeros(1, 3, 8, 8, 3, device=t.device, dtype=t.dtype), align_corners=True)
+    F.interpolate(plane, scale_factor=2, mode="bilinear", align_corners=False)
+    F.interpolate(plane, scale_factor=2, mode="nearest")
+    F.avg_pool2d(plane, 2), F.max_pool2d(plane, 2), F.pad(plane, (1, 1, 1, 1))
 
 
 def prime_libraries_async(device: torch.device | str, amp: str = "bf16") -> threading.Thread | None:

@@ -1,0 +1,89 @@
+"""How long `aramvs infer`'s start-up steps hold the interpreter lock: torch's CUDA start,
+with or without the driver and the context started first through libcuda's own calls
+(aramvs.ops.startup.start_driver), and Warp's import and initialisation.
+
+In `aramvs infer` these steps run on threads of their own while the main thread opens the
+scene and the reading threads decode the first images; whatever a step does holding the lock,
+the others wait for. In a fresh process this script starts a ticker thread that sleeps 1 ms at
+a time and records how late it wakes (a wake-up needs the lock), then runs the steps one after
+the other in the main thread. Per step: its wall time, the ticker's longest wait and the time
+it waited beyond 5 ms (Python's switch interval) in all: the lock held.
+
+  python -m bench.lock_profile [--driver on|off] [--json F]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--driver", choices=("on", "off"), default="off",
+                   help="start the driver and the context through libcuda first (on CUDA)")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    import torch
+
+    from aramvs.kernels import _launch
+    from aramvs.ops.startup import start_driver
+
+    wakes: list[tuple[float, float]] = []  # (when, how late) in s
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            time.sleep(0.001)
+            now = time.perf_counter()
+            wakes.append((now, now - t0 - 0.001))
+
+    th = threading.Thread(target=ticker, daemon=True)
+    th.start()
+    time.sleep(0.05)
+    steps: list[tuple[str, float, float]] = []
+
+    def step(name, fn):
+        t0 = time.perf_counter()
+        out = fn()
+        steps.append((name, t0, time.perf_counter()))
+        return out
+
+    cuda = torch.cuda.is_available()
+    started = None
+    if cuda and args.driver == "on":
+        started = step("driver and context through libcuda (start_driver)", lambda: start_driver(0))
+    if cuda:
+        step("torch.cuda.init()", torch.cuda.init)
+        step("first tensor on the device, synchronised", lambda: (torch.zeros(1, device="cuda"),
+                                                                 torch.cuda.synchronize()))
+
+    def import_warp():
+        import warp  # noqa: F401
+
+    step("import warp", import_warp)
+    step("Warp initialised (_launch.warp())", _launch.warp)
+    time.sleep(0.02)
+    stop.set()
+    th.join()
+    rows = []
+    print(f"driver {args.driver} (started: {started}); CUDA {cuda}")
+    print("| step | s | ticker's longest wait ms | waited beyond 5 ms in all, ms |\n|---|---|---|---|")
+    for name, a, b in steps:
+        lates = [late for when, late in wakes if a <= when <= b + 0.005]
+        longest = max(lates, default=0.0)
+        beyond = sum(max(0.0, late - 0.005) for late in lates)
+        rows.append({"step": name, "s": round(b - a, 4), "longest_wait_ms": round(1000 * longest, 2),
+                     "beyond_5ms_ms": round(1000 * beyond, 2)})
+        print(f"| {name} | {b - a:.3f} | {1000 * longest:.1f} | {1000 * beyond:.1f} |")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump({"driver": args.driver, "started": started, "rows": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
