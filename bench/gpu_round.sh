@@ -93,12 +93,13 @@
 # `--write-processes 0`) or N processes ("pN_K", run K), or with OVERLAY=DIR (bench/make_overlay.sh)
 # that tree's files with the writer threads ("o"), alternating; the files of p1 against t1 (and o1).
 # PART=17 [PROFILES="prime locks cprofile"] [PBACKEND=warp] [E2E=1] [RUNS="t1 o1 q1 ..."] [OVERLAY=DIR]
-# [OVERLAY2=DIR] bash bench/gpu_round.sh SCENE   (thirty-fifth session): the profiles named, in fresh
+# [OVERLAY2=DIR] bash bench/gpu_round.sh SCENE   (thirty-fifth session): the steps named, in order, in fresh
 # processes: "prime", bench/startup_profile.py with the device's libraries loaded ahead or not (--prime
 # off / main / thread, twice each; --backend PBACKEND, torch where Warp is not installed yet); "locks",
-# bench/lock_profile.py (the interpreter lock held by torch's CUDA start, the driver started first or
-# not, and by Warp's import; twice each); "cprofile", the first view under cProfile, the libraries primed
-# on a thread. Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
+# bench/lock_profile.py (the interpreter lock held by torch's CUDA start and by Warp's import; twice);
+# "cprofile", the first view under cProfile, the libraries primed on a thread; "compile", Python's byte
+# code of this tree, the overlays and Warp written ahead, as pip does on install (the machine's Warp is
+# unpacked from ../shared/gpu's parts without it, and Python there writes none). Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
 # of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of
 # o1 and q1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
@@ -462,6 +463,14 @@ elif [ "$PART" = 16 ]; then
 elif [ "$PART" = 17 ]; then
   scene=${1:?PART=17 needs the scene}
   { echo "cores $(nproc), $(python3 --version 2>&1), opencv $(python3 -c 'import cv2; print(cv2.__version__)' 2>&1)"; } | tee -a "$sum"
+  for pair in "o:${OVERLAY:-}:/tmp/old" "q:${OVERLAY2:-}:/tmp/old2"; do  # the overlays' files over copies of this tree
+    IFS=: read -r tag dir copy <<< "$pair"
+    rm -rf "$copy"
+    if [ -n "$dir" ]; then
+      mkdir -p "$copy" && cp -r aramvs kernels bench "$copy"/ && cp -r "$dir"/. "$copy"/
+    fi
+  done
+  nl=0
   for what in ${PROFILES:-prime}; do
     case $what in
     prime)  # the first view with the device's libraries loaded ahead or not
@@ -474,15 +483,17 @@ elif [ "$PART" = 17 ]; then
           sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| (CUDA|Warp|prime|waiting|scene|model|view|total)' >> "$sum"
         done
       done ;;
-    locks)  # the interpreter lock held by torch's CUDA start (the driver started first or not) and Warp's import
+    locks)  # the interpreter lock held by torch's CUDA start and Warp's import
+      nl=$((nl + 1))
       for k in 1 2; do
-        for drv in off on; do
-          name="locks $drv $k"
-          step 60 "$name" python3 -m bench.lock_profile --driver "$drv" --json "$out/locks_${drv}_$k.json"
-          echo "$name:" >> "$sum"
-          sed -n "/^=== $name:/,\$p" "$log" | grep -E '^\| [a-zA-Z]' | grep -v '^| step' >> "$sum"
-        done
+        name="locks $nl.$k"
+        step 60 "$name" python3 -m bench.lock_profile --json "$out/locks_${nl}_$k.json"
+        echo "$name:" >> "$sum"
+        sed -n "/^=== $name:/,\$p" "$log" | grep -E '^(CUDA|\| [a-zA-Z])' | grep -v '^| step' >> "$sum"
       done ;;
+    compile)  # Python's byte code of this tree, the overlays' copies and Warp, as pip writes it on install
+      step 120 "compileall" python3 -m compileall -q -j 8 aramvs kernels bench /tmp/site/warp \
+        $( [ -d /tmp/old ] && echo /tmp/old/aramvs /tmp/old/kernels ) $( [ -d /tmp/old2 ] && echo /tmp/old2/aramvs /tmp/old2/kernels ) ;;
     cprofile)  # cProfile of the first view, the libraries primed on a thread
       step 120 "profile first view" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 --max-size 1280 \
         --views 3 --prime thread --profile --json "$out/profile_first_view.json"
@@ -494,12 +505,6 @@ elif [ "$PART" = 17 ]; then
   if [ "${E2E:-1}" = 1 ]; then
     root=$(mktemp -d /tmp/e2e.XXXXXX)
     step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-    for pair in "o:${OVERLAY:-}:/tmp/old" "q:${OVERLAY2:-}:/tmp/old2"; do  # the overlays' files over copies of this tree
-      IFS=: read -r tag dir copy <<< "$pair"
-      if [ -n "$dir" ]; then
-        rm -rf "$copy" && mkdir -p "$copy" && cp -r aramvs kernels bench "$copy"/ && cp -r "$dir"/. "$copy"/
-      fi
-    done
     for run in ${RUNS:-t1 o1 q1 t2 o2 q2 t3 o3 q3}; do
       pp=$PYTHONPATH
       [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old

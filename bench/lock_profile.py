@@ -1,6 +1,5 @@
-"""How long `aramvs infer`'s start-up steps hold the interpreter lock: torch's CUDA start,
-with or without the driver and the context started first through libcuda's own calls
-(aramvs.ops.startup.start_driver), and Warp's import and initialisation.
+"""How long `aramvs infer`'s start-up steps hold the interpreter lock: torch's CUDA start
+(its initialisation, then the context) and Warp's import and initialisation.
 
 In `aramvs infer` these steps run on threads of their own while the main thread opens the
 scene and the reading threads decode the first images; whatever a step does holding the lock,
@@ -9,7 +8,7 @@ a time and records how late it wakes (a wake-up needs the lock), then runs the s
 the other in the main thread. Per step: its wall time, the ticker's longest wait and the time
 it waited beyond 5 ms (Python's switch interval) in all: the lock held.
 
-  python -m bench.lock_profile [--driver on|off] [--json F]
+  python -m bench.lock_profile [--json F]
 """
 from __future__ import annotations
 
@@ -22,14 +21,11 @@ import time
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--driver", choices=("on", "off"), default="off",
-                   help="start the driver and the context through libcuda first (on CUDA)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     import torch
 
     from aramvs.kernels import _launch
-    from aramvs.ops.startup import start_driver
 
     wakes: list[tuple[float, float]] = []  # (when, how late) in s
     stop = threading.Event()
@@ -53,9 +49,6 @@ def main(argv=None) -> int:
         return out
 
     cuda = torch.cuda.is_available()
-    started = None
-    if cuda and args.driver == "on":
-        started = step("driver and context through libcuda (start_driver)", lambda: start_driver(0))
     if cuda:
         step("torch.cuda.init()", torch.cuda.init)
         step("first tensor on the device, synchronised", lambda: (torch.zeros(1, device="cuda"),
@@ -70,7 +63,7 @@ def main(argv=None) -> int:
     stop.set()
     th.join()
     rows = []
-    print(f"driver {args.driver} (started: {started}); CUDA {cuda}")
+    print(f"CUDA {cuda}; Python writes byte code: {not sys.dont_write_bytecode}")
     print("| step | s | ticker's longest wait ms | waited beyond 5 ms in all, ms |\n|---|---|---|---|")
     for name, a, b in steps:
         lates = [late for when, late in wakes if a <= when <= b + 0.005]
@@ -81,7 +74,7 @@ def main(argv=None) -> int:
         print(f"| {name} | {b - a:.3f} | {1000 * longest:.1f} | {1000 * beyond:.1f} |")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
-            json.dump({"driver": args.driver, "started": started, "rows": rows}, f, indent=1)
+            json.dump({"cuda": cuda, "rows": rows}, f, indent=1)
     return 0
 
 

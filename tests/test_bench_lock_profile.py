@@ -14,10 +14,10 @@ class TestLockProfile:
         from bench import lock_profile
 
         path = tmp_path / "locks.json"
-        assert lock_profile.main(["--driver", "on", "--json", str(path)]) == 0
+        assert lock_profile.main(["--json", str(path)]) == 0
         printed = capsys.readouterr().out
         assert "| import warp |" in printed and "| Warp initialised (_launch.warp()) |" in printed
         got = json.loads(path.read_text())
-        assert got["driver"] == "on" and [r["step"] for r in got["rows"]][-2:] == [
+        assert [r["step"] for r in got["rows"]][-2:] == [
             "import warp", "Warp initialised (_launch.warp())"]
         assert all(r["s"] >= 0 and r["longest_wait_ms"] >= 0 and r["beyond_5ms_ms"] >= 0 for r in got["rows"])

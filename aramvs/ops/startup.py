@@ -9,16 +9,16 @@ thread's first launch takes the same locks (:mod:`aramvs.kernels._launch`) and s
 a load in progress instead of starting a second one.
 
 :func:`prime_libraries_async` does the same for what torch loads at the first use of an
-operation on CUDA: the driver and the device's context (through libcuda's own calls,
-:func:`start_driver`), cuDNN's libraries for the 2D and 3D convolutions and deconvolutions,
-cuBLAS's for the linear layers, the batched 4 x 4 inverse, and the modules of torch's own
-kernels that the network's first pass launches (reductions, element-wise ops, sampling; each
-first launch loads its module, 10-40 ms apiece on the GPU machines: bench/RESULTS.md,
-thirty-fifth session). One tiny call each, on a stream of its own. Those calls release the
-interpreter lock while they load, so they overlap Warp's import instead of waiting for it;
-the warm-up passes tried before (the whole network on stand-in inputs) made hundreds of
-calls, each waiting for the lock, and cost what they saved (twenty-seventh to thirty-second
-sessions).
+operation on CUDA: the device's context, cuDNN's libraries for the 2D and 3D convolutions
+and deconvolutions, cuBLAS's for the linear layers, the batched 4 x 4 inverse, and the
+modules of torch's own kernels that the network's first pass launches (reductions,
+element-wise ops, sampling; each first launch loads its module, 10-40 ms apiece on the GPU
+machines). One tiny call each, on a stream of its own. Those calls release the interpreter
+lock while they load (as torch's start of the context does: bench/lock_profile.py), so they
+overlap Warp's import instead of waiting for it. On an H100 the first view's network time fell
+from 0.98 to 0.46-0.51 s (bench/RESULTS.md, thirty-fifth session). The warm-up passes tried
+before (the whole network on stand-in inputs) made hundreds of calls, each waiting for the
+lock, and cost what they saved (twenty-seventh to thirty-second sessions).
 
 A shorter thread switch interval while the load runs (0.2 ms, so that the threads opening the
 scene got the interpreter lock sooner from Warp's import) moved the wait from opening the scene
@@ -92,36 +92,10 @@ def _load(name: str) -> None:
         return
 
 
-def start_driver(index: int = 0) -> bool:
-    """Initialise the CUDA driver and retain device ``index``'s primary context (the one torch
-    and Warp use) through libcuda's own calls, which ctypes makes with the interpreter lock
-    released; torch's initialisation, which holds the lock, then finds both done.
-
-    Returns:
-        Whether both calls succeeded (False off Linux, where libcuda cannot be loaded, or
-        where a call fails; torch then starts them itself). The context stays retained for
-        the process's life, as torch keeps it.
-    """
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        import ctypes
-
-        cuda = ctypes.CDLL("libcuda.so.1")
-        dev, ctx = ctypes.c_int(), ctypes.c_void_p()
-        return (cuda.cuInit(0) == 0 and cuda.cuDeviceGet(ctypes.byref(dev), int(index)) == 0
-                and cuda.cuDevicePrimaryCtxRetain(ctypes.byref(ctx), dev) == 0)
-    except (OSError, AttributeError):
-        return False
-
-
 def prime_libraries(device: torch.device | str, amp: str = "bf16", timings: dict | None = None) -> None:
-    """Load what the network's first pass would load on a CUDA ``device``: the driver and
-    the context (:func:`start_driver`, where torch has not started CUDA yet), then one tiny
-    call each of a 2D and a 3D convolution and deconvolution (channels-last, in the network's
-    dtype), a linear layer, a batched 4 x 4 inverse and torch's kernel families
+    """Load what the network's first pass would load on a CUDA ``device``: the context, then
+    one tiny call each of a 2D and a 3D convolution and deconvolution (channels-last, in the
+    network's dtype), a linear layer, a batched 4 x 4 inverse and torch's kernel families
     (:func:`_torch_kernels`), on a stream of its own, waited for.
 
     Args:
@@ -146,9 +120,6 @@ def prime_libraries(device: torch.device | str, amp: str = "bf16", timings: dict
             timings[name] = now - t
             t = now
 
-    if not torch.cuda.is_initialized():
-        start_driver(dev.index if dev.index is not None else 0)
-        done("driver and context (libcuda)")
     stream = torch.cuda.Stream(dev)
     with torch.no_grad(), torch.cuda.stream(stream):
         x2 = torch.zeros(1, 8, 16, 16, device=dev, dtype=dt).contiguous(memory_format=cl2)

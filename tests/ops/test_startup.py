@@ -119,25 +119,12 @@ class TestPrimeLibraries:
 
         _torch_kernels(torch.ones(1, 4, 3, 8, 8, dtype=dtype))  # on the CPU: the same calls, no error
 
-    def test_no_driver_off_linux(self, monkeypatch):
-        from aramvs.ops.startup import start_driver
-
-        monkeypatch.setattr(sys, "platform", "darwin")
-        assert start_driver(0) is False
-
-    def test_no_driver_without_libcuda(self):
-        from aramvs.ops.startup import start_driver
-
-        if torch.cuda.is_available():
-            pytest.skip("this machine has the driver")
-        assert start_driver(0) is False
-
     @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
     @pytest.mark.parametrize("amp", ["bf16", "off"])
     def test_each_family_runs_on_cuda(self, amp):
         timings: dict = {}
         prime_libraries("cuda", amp, timings)
-        assert set(timings) - {"driver and context (libcuda)"} == {
+        assert set(timings) == {
             "context and inputs", "conv2d", "conv_transpose2d", "conv3d", "conv_transpose3d", "linear", "inverse",
             "torch kernels", "synchronize"}
         assert all(v >= 0 for v in timings.values())
