@@ -18,7 +18,6 @@ should not. On the CPU everything runs in the call; the maps are the same number
 """
 from __future__ import annotations
 
-import threading
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -72,53 +71,31 @@ class MapBuffers:
     the page-locked blocks could go back to torch's cache at once (4-11 ms a view on the GPU
     machines' hosts: bench/RESULTS.md, thirty-second session). There are at most as many
     pairs as views in flight and queued for writing (the writers' depth bounds it); each is
-    allocated once, ahead where :meth:`reserve` is started (page-locking holds the driver's
-    lock, which the loop's launches would wait for).
+    allocated once.
 
     Args:
         pin: page-locked memory (CUDA); False: plain memory (tests).
 
-    Thread-safe.
+    Not thread-safe: the loop's thread takes and gives back (the writers' ``done`` callbacks
+    run there).
     """
 
     def __init__(self, pin: bool = True):
         self.pin = pin
         self._free: dict[tuple[int, ...], list[dict[str, torch.Tensor]]] = {}
-        self._lock = threading.Lock()
         self.allocated = 0  # pairs made
-
-    def _new(self, shape: tuple[int, ...]) -> dict[str, torch.Tensor]:
-        with self._lock:
-            self.allocated += 1
-        return {k: torch.empty(tuple(shape), dtype=torch.float32, pin_memory=self.pin) for k in ("depth", "confidence")}
 
     def take(self, shape: tuple[int, ...]) -> dict[str, torch.Tensor]:
         """A free pair of ``shape`` [H, W], or a new one."""
-        with self._lock:
-            free = self._free.get(tuple(shape))
-            if free:
-                return free.pop()
-        return self._new(shape)
+        free = self._free.get(tuple(shape))
+        if free:
+            return free.pop()
+        self.allocated += 1
+        return {k: torch.empty(tuple(shape), dtype=torch.float32, pin_memory=self.pin) for k in ("depth", "confidence")}
 
     def give_back(self, maps: dict[str, torch.Tensor]) -> None:
         """Return a pair from :meth:`take` (its view written: nothing reads it any more)."""
-        with self._lock:
-            self._free.setdefault(tuple(maps["depth"].shape), []).append(maps)
-
-    def reserve(self, shape: tuple[int, ...], pairs: int) -> threading.Thread:
-        """Allocate ``pairs`` pairs of ``shape`` on a daemon thread (started; they join the free
-        ones as they are made, so a :meth:`take` meanwhile never waits for them). Errors end the
-        thread quietly: :meth:`take` then allocates as it goes."""
-        def run():
-            try:
-                for _ in range(pairs):
-                    self.give_back(self._new(shape))
-            except Exception:  # noqa: BLE001 - a head start only
-                return
-
-        t = threading.Thread(target=run, name="aramvs-map-buffers", daemon=True)
-        t.start()
-        return t
+        self._free.setdefault(tuple(maps["depth"].shape), []).append(maps)
 
 
 def camera_error(model, item: dict) -> str | None:

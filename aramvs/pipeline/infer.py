@@ -286,10 +286,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     clock["setup"] = time.perf_counter() - t_start
     lag = _views_in_flight(device)
     pending: list[tuple] = []  # the views launched and not yet finished (at most ``lag``)
-    buffers = None
-    if device.type == "cuda" and todo:  # the maps' page-locked host copies, reused, made ahead
-        buffers = MapBuffers()
-        buffers.reserve(ds.plan(todo[0]).out_hw, lag + _write_depth(threads, procs.processes if procs else 0) + 1)
+    buffers = MapBuffers() if device.type == "cuda" else None  # the maps' page-locked host copies, reused
 
     def finish(i: int, item: dict, launched, computed) -> None:
         """Wait for a launched view's maps, then hand its files to the writers."""

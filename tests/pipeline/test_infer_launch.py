@@ -326,15 +326,6 @@ class TestMapBuffers:
         buf.give_back(d)
         assert buf.take((4, 6)) is not d and buf.allocated == 4
 
-    def test_reserved_ahead(self):
-        from aramvs.pipeline._infer_launch import MapBuffers
-
-        buf = MapBuffers(pin=False)
-        buf.reserve((4, 6), 3).join(timeout=30)
-        assert buf.allocated == 3
-        got = [buf.take((4, 6)) for _ in range(4)]  # three reserved, then one more
-        assert buf.allocated == 4 and len({id(g) for g in got}) == 4
-
     @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
     def test_launch_view_copies_the_maps_into_them(self, scene, ckpt):
         from aramvs.checkpoint import build_model, load_checkpoint
