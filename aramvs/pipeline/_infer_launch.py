@@ -60,44 +60,6 @@ class LaunchedView:
         return self._seconds
 
 
-class MapBuffers:
-    """Host buffers for the views' two maps ("depth", "confidence", float32 [H, W]), used
-    again once a view's files are written.
-
-    On CUDA a view's maps are copied from the device into page-locked memory. Taken from
-    here, the buffers go to the writers as they are (:func:`aramvs.pipeline._infer_outputs.view_arrays`
-    with ``copy=False``) and come back when the view's files are written
-    (:meth:`give_back`), instead of being copied into new arrays on the loop's thread so that
-    the page-locked blocks could go back to torch's cache at once (4-11 ms a view on the GPU
-    machines' hosts: bench/RESULTS.md, thirty-second session). There are at most as many
-    pairs as views in flight and queued for writing (the writers' depth bounds it); each is
-    allocated once.
-
-    Args:
-        pin: page-locked memory (CUDA); False: plain memory (tests).
-
-    Not thread-safe: the loop's thread takes and gives back (the writers' ``done`` callbacks
-    run there).
-    """
-
-    def __init__(self, pin: bool = True):
-        self.pin = pin
-        self._free: dict[tuple[int, ...], list[dict[str, torch.Tensor]]] = {}
-        self.allocated = 0  # pairs made
-
-    def take(self, shape: tuple[int, ...]) -> dict[str, torch.Tensor]:
-        """A free pair of ``shape`` [H, W], or a new one."""
-        free = self._free.get(tuple(shape))
-        if free:
-            return free.pop()
-        self.allocated += 1
-        return {k: torch.empty(tuple(shape), dtype=torch.float32, pin_memory=self.pin) for k in ("depth", "confidence")}
-
-    def give_back(self, maps: dict[str, torch.Tensor]) -> None:
-        """Return a pair from :meth:`take` (its view written: nothing reads it any more)."""
-        self._free.setdefault(tuple(maps["depth"].shape), []).append(maps)
-
-
 def camera_error(model, item: dict) -> str | None:
     """Why the item's camera or depth range values are unusable for ``model``, or None
     (also for a model without the check, the plane sweep). Thread-safe: the check is a
@@ -113,8 +75,7 @@ def camera_error(model, item: dict) -> str | None:
 
 
 def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, confidence: str = "final",
-                features=None, step: int = 0, keep_outputs: bool = False, graphed=None,
-                buffers: MapBuffers | None = None) -> LaunchedView:
+                features=None, step: int = 0, keep_outputs: bool = False, graphed=None) -> LaunchedView:
     """Queue one item's network pass and the copies of its maps to the host.
 
     Args:
@@ -135,8 +96,6 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         graphed: a :class:`aramvs.pipeline._infer_graph.GraphedNetwork` of ``model`` to run the
             pass (from its CUDA graphs), or None (the model itself). Its outputs are
             overwritten by its next call: not with ``keep_outputs`` or ``features``.
-        buffers: on CUDA, where the maps are copied to (:class:`MapBuffers`; the caller gives
-            them back once it is done with them); None: new page-locked tensors.
 
     Raises:
         ResourceError: the device ran out of memory for the view (names the settings to lower).
@@ -184,10 +143,9 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
         secs = time.perf_counter() - t0
         return LaunchedView(maps, res if keep_outputs else None, None, secs, _seconds=secs)
     events[1].record()
-    maps = buffers.take(tuple(on_device["depth"].shape)) if buffers is not None else {}
+    maps = {}
     for k, v in on_device.items():
-        if buffers is None:
-            maps[k] = torch.empty(v.shape, dtype=torch.float32, pin_memory=True)
+        maps[k] = torch.empty(v.shape, dtype=torch.float32, pin_memory=True)
         maps[k].copy_(v if v.dtype == torch.float32 else v.float(), non_blocking=True)
     events[2].record()
     # the allocator's peak is known on the host as soon as the pass is queued (the graph

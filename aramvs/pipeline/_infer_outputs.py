@@ -20,18 +20,17 @@ def reference_image(item: dict, plan) -> np.ndarray:
     return np.ascontiguousarray(to_uint8_image(item["images"][0, :, ys, xs].numpy()))
 
 
-def view_arrays(item: dict, plan, maps: dict, alloc=None, copy: bool = True) -> Mapping:
+def view_arrays(item: dict, plan, maps: dict, alloc=None) -> Mapping:
     """What :func:`write_view` writes of a view, as host arrays cut back to the valid window.
 
-    Nothing of the item is referenced: its images sit in page-locked buffers on CUDA, which go
-    back to torch's pinned-memory cache (for the next views' reads) as soon as the loop lets
-    go of them, not when a writer thread gets to the view (held by the writers' queue, every
-    view read needed fresh page-locked memory, 128 MiB at 1280x960 with seven views, whose
-    allocation holds the driver's lock). The reference image is the item's "reference_image"
-    where the reading thread made it (:func:`aramvs.pipeline._infer_read.load_item`); else it is
-    made here (:func:`reference_image`). The maps are copied unless ``copy`` is False: then
-    the arrays are views of ``maps`` (the loop's :class:`~aramvs.pipeline._infer_launch.MapBuffers`,
-    held until the view is written).
+    The arrays are copies: the item's images and the maps sit in page-locked buffers on CUDA,
+    which go back to torch's pinned-memory cache (for the next views' reads and copies) as
+    soon as the loop lets go of them, not when a writer thread gets to the view. Held by the
+    writers' queue instead, every view read needed fresh page-locked memory (128 MiB at
+    1280x960 with seven views), whose allocation holds the driver's lock while the pages
+    are locked. The reference image is the item's "reference_image" where the reading thread
+    made it (:func:`aramvs.pipeline._infer_read.load_item`), so this thread copies only the maps;
+    else it is made here (:func:`reference_image`).
 
     Args:
         item: the view's dataset item (its host images and intrinsics).
@@ -42,8 +41,6 @@ def view_arrays(item: dict, plan, maps: dict, alloc=None, copy: bool = True) -> 
             small: the arrays passed as they are) returns writable arrays of those shapes,
             e.g. in shared memory for writer processes
             (:meth:`aramvs.pipeline._infer_procs.SharedBlocks.arrays`), or None for new arrays.
-            Where it returns arrays, everything is copied there (``copy`` aside).
-        copy: copy the maps (True), or hand views of them (False, without ``alloc``'s arrays).
     """
     ys, xs = plan.valid_window
     K = item["intrinsics"][0].double().numpy().copy()
@@ -56,8 +53,6 @@ def view_arrays(item: dict, plan, maps: dict, alloc=None, copy: bool = True) -> 
     out = alloc({"depth": (depth.shape, depth.dtype), "confidence": (conf.shape, conf.dtype),
                  "image": (image.shape, image.dtype)}, {"K": K}) if alloc is not None else None
     if out is None:
-        if not copy:
-            return {"depth": depth, "confidence": conf, "K": K, "image": image}
         return {"depth": depth.copy(), "confidence": conf.copy(), "K": K, "image": image}
     for key, a in (("depth", depth), ("confidence", conf), ("image", image)):
         np.copyto(out[key], a)

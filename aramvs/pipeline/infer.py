@@ -34,7 +34,7 @@ import torch
 from aramvs.errors import ConfigError, ResourceError
 from aramvs.ops.startup import load_kernels_async, prime_libraries_async
 from aramvs.pipeline._infer_features import FeatureCache
-from aramvs.pipeline._infer_launch import MapBuffers, launch_view
+from aramvs.pipeline._infer_launch import launch_view
 from aramvs.pipeline._infer_io import Writer
 from aramvs.pipeline._infer_memory import MemoryGuard
 from aramvs.pipeline._infer_outputs import log_record, view_arrays, view_writes
@@ -286,7 +286,6 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     clock["setup"] = time.perf_counter() - t_start
     lag = _views_in_flight(device)
     pending: list[tuple] = []  # the views launched and not yet finished (at most ``lag``)
-    buffers = MapBuffers() if device.type == "cuda" else None  # the maps' page-locked host copies, reused
 
     def finish(i: int, item: dict, launched, computed) -> None:
         """Wait for a launched view's maps, then hand its files to the writers."""
@@ -297,8 +296,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
         clock["device_wait"] += waited
         clock["network"] += launched.host_seconds + waited
         clock["network_device"] += secs
-        # with the map buffers the writers read the maps where the device's copy put them
-        arrays = view_arrays(item, ds.plan(i), launched.maps, alloc=writer.arrays, copy=buffers is None)
+        arrays = view_arrays(item, ds.plan(i), launched.maps, alloc=writer.arrays)
         if on_view is not None:
             on_view(vid, launched.outputs, ds.plan(i).valid_window)
         launched.outputs = None
@@ -310,10 +308,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
         records[i] = rec
         t_submit = time.perf_counter()
         first, last = view_writes(out, vid, arrays, scene.views[vid].camera, config)
-        done = partial(log_record, log, rec)
-        if buffers is not None:  # the view written: its map buffers serve a later view
-            done = partial(_then, done, partial(buffers.give_back, launched.maps))
-        writer.submit(vid, last, done, before=first, arrays=arrays)
+        writer.submit(vid, last, partial(log_record, log, rec), before=first, arrays=arrays)
         clock["write_wait"] += time.perf_counter() - t_submit
         if bar is not None:
             bar.update(1)
@@ -342,7 +337,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
                 computed = features.computed if features is not None else None
                 launched = launch_view(model, item, device, config.amp, vid, confidence=config.confidence,
                                        features=features, step=step, keep_outputs=on_view is not None,
-                                       graphed=graphed, buffers=buffers)
+                                       graphed=graphed)
                 if features is not None:
                     computed = features.computed - computed
                 pending.append((i, item, launched, computed))
@@ -384,12 +379,6 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
         if bar is not None:
             bar.close()
     return [records[i] for i in indices]
-
-
-def _then(first, second) -> None:
-    """``first()``, then ``second()`` (a writer's ``done`` of two steps)."""
-    first()
-    second()
 
 
 def _uses_graphs(model, config: InferConfig, device: torch.device, on_view) -> bool:

@@ -258,26 +258,6 @@ class TestViewArrays:
             assert not np.shares_memory(arrays[k], src.numpy()), k
             assert arrays[k].flags.c_contiguous
 
-    def test_views_of_the_map_buffers_without_copy(self, scene):
-        """With the loop's map buffers (copy=False) the writers read the maps where they are;
-        the image is the item's own array as before."""
-        from aramvs.data.datasets import SceneDataset
-        from aramvs.pipeline._infer_outputs import view_arrays
-
-        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
-        item = ds[2]
-        H, W = item["images"].shape[-2:]
-        maps = {"depth": torch.rand(H, W), "confidence": torch.rand(H, W)}
-        arrays = view_arrays(item, ds.plan(2), maps, copy=False)
-        copied = view_arrays(item, ds.plan(2), maps)
-        ys, xs = ds.plan(2).valid_window
-        for k in ("depth", "confidence"):
-            assert np.shares_memory(arrays[k], maps[k].numpy())
-            np.testing.assert_array_equal(arrays[k], maps[k].numpy()[ys, xs])
-            np.testing.assert_array_equal(arrays[k], copied[k])
-        np.testing.assert_array_equal(arrays["image"], copied["image"])
-        np.testing.assert_array_equal(arrays["K"], copied["K"])
-
     def test_the_readers_reference_image_and_camera_check(self, scene, ckpt):
         """With the model, the reading thread's item carries the uint8 reference image that
         view_arrays hands over as it is, and its camera check; both as made here otherwise."""
@@ -304,42 +284,3 @@ class TestViewArrays:
         a, b = view_arrays(plain, ds.plan(1), maps), view_arrays(prepared, ds.plan(1), maps)
         assert b["image"] is prepared["reference_image"]
         np.testing.assert_array_equal(a["image"], b["image"])
-
-
-class TestMapBuffers:
-    """The loop's host buffers for the views' maps (aramvs.pipeline._infer_launch.MapBuffers)."""
-
-    def test_a_pair_given_back_is_taken_again(self):
-        from aramvs.pipeline._infer_launch import MapBuffers
-
-        buf = MapBuffers(pin=False)
-        a = buf.take((4, 6))
-        assert set(a) == {"depth", "confidence"} and all(t.shape == (4, 6) and t.dtype == torch.float32
-                                                         for t in a.values())
-        b = buf.take((4, 6))
-        assert b["depth"].data_ptr() != a["depth"].data_ptr() and buf.allocated == 2  # both in use
-        buf.give_back(a)
-        c = buf.take((4, 6))
-        assert c is a and buf.allocated == 2
-        d = buf.take((8, 6))  # another size: a pair of its own
-        assert d["depth"].shape == (8, 6) and buf.allocated == 3
-        buf.give_back(d)
-        assert buf.take((4, 6)) is not d and buf.allocated == 4
-
-    @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-    def test_launch_view_copies_the_maps_into_them(self, scene, ckpt):
-        from aramvs.checkpoint import build_model, load_checkpoint
-        from aramvs.data.datasets import SceneDataset
-        from aramvs.pipeline._infer_launch import MapBuffers, launch_view
-
-        dev = torch.device("cuda")
-        model = build_model(load_checkpoint(ckpt), backend="auto").to(dev).eval()
-        ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
-        buf = MapBuffers()
-        item = ds[1]
-        got = launch_view(model, item, dev, "off", 1, buffers=buf)
-        got.wait()
-        want = launch_view(model, item, dev, "off", 1)
-        want.wait()
-        assert buf.allocated == 1 and got.maps["depth"].is_pinned()
-        assert all(torch.equal(got.maps[k], want.maps[k]) for k in ("depth", "confidence"))
