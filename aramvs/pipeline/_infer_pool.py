@@ -116,12 +116,16 @@ class FeaturePool:
         """
         if self.maps is not None or self.disabled is not None or per_image <= 0:
             return False
-        slots = min(self._distinct, self.budget_bytes // per_image)
+        slots = self._budget_slots(per_image)
         if slots < views + 1 or self._distinct <= views:
             return False
         self._set_slots(FeatureSlots(self.schedule, slots))
         self._planned = (tuple(image_shape), slots)
         return True
+
+    def _budget_slots(self, per_image: int) -> int:
+        """The slots the budget allows for maps of ``per_image`` bytes (no more than the run's views)."""
+        return min(self._distinct, self.budget_bytes // per_image)
 
     def _set_slots(self, policy: FeatureSlots) -> None:
         # the plan first: a reading thread may ask images_needed meanwhile
@@ -147,7 +151,7 @@ class FeaturePool:
         self.image_shape = tuple(images.shape[2:])
         n = images.shape[1]
         per_image = sum(m.numel() * m.element_size() for m in first)
-        slots = min(self._distinct, self.budget_bytes // per_image)
+        slots = self._budget_slots(per_image)
         if device.type == "cuda":
             slots = min(slots, int(POOL_FREE_SHARE * torch.cuda.mem_get_info(device)[0]) // per_image)
         planned = self._planned

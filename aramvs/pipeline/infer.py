@@ -237,8 +237,8 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     # Its Python and the loading of its library hold the interpreter lock for most of a second
     # on the GPU machines, which the main thread then waits for wherever it is: started after
     # the scene was opened, the wait moved to the model's move (bench/RESULTS.md, thirty-second session)
-    # cuDNN's and cuBLAS's libraries load meanwhile too, on a thread of their own (first: their
-    # loading lets go of the lock)
+    # what the first view would load on first use (cuDNN, cuBLAS, torch's kernel modules) loads
+    # meanwhile too, on a thread of its own, started first: its loading lets go of the lock
     if hasattr(model, "extract_features"):  # the network (the plane sweep uses no cuDNN)
         prime_libraries_async(device, config.amp)
     load_kernels_async(getattr(model, "backend", "torch"), device)
