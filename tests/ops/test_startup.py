@@ -30,7 +30,7 @@ class TestLoadKernelsAsync:
         # in a fresh process, so that no earlier test has loaded the modules already
         script = textwrap.dedent("""
             from aramvs.kernels import _launch
-            from aramvs.ops.startup import load_kernels_async, prime_libraries, prime_libraries_async
+            from aramvs.ops.startup import load_kernels_async
             assert not _launch._loaded
             t = load_kernels_async("auto", "cpu")
             assert t is not None and t.daemon
