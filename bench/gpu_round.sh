@@ -101,7 +101,11 @@
 # bench/startup_profile.py with and without --first-on-thread (the first view's pass once on another thread
 # first: what the main thread's first view still pays is per thread), twice each; "compile", Python's byte
 # code of this tree, the overlays and Warp written ahead, as pip does on install (the machine's Warp is
-# unpacked from ../shared/gpu's parts without it, and Python there writes none). Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
+# unpacked from ../shared/gpu's parts without it, and Python there writes none); (thirty-seventh session)
+# "kernels", every tree's Warp kernels compiled by an untimed two-view run (overlays with other kernels);
+# "timeline", bench/startup_timeline.py over the command (every thread's start-up steps on one clock,
+# twice); "tprof", torch.profiler over the first view (bench/startup_profile.py --torch-profile, the
+# libraries primed on a thread). Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
 # of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of
 # o1 and q1 against t1.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
@@ -493,6 +497,31 @@ elif [ "$PART" = 17 ]; then
         echo "$name:" >> "$sum"
         sed -n "/^=== $name:/,\$p" "$log" | grep -E '^(CUDA|\| [a-zA-Z])' | grep -v '^| step' >> "$sum"
       done ;;
+    kernels)  # every tree's Warp kernels compiled (an untimed two-view run each), before the timed steps
+      kroot=$(mktemp -d /tmp/kernels.XXXXXX)
+      for tree in t:$PYTHONPATH o:/tmp/site:/tmp/old q:/tmp/site:/tmp/old2; do
+        tag=${tree%%:*} pp=${tree#*:}
+        [ "$tag" != t ] && [ ! -d "${pp##*:}" ] && continue
+        PYTHONPATH=$pp step 300 "kernels $tag" python3 -m aramvs.cli.main infer "$scene" --out "$kroot/$tag" \
+          "${INFER[@]}" --views 0-1
+      done ;;
+    timeline)  # every thread's start-up steps on one clock, and the interpreter lock's holders (bench/startup_timeline.py)
+      for k in 1 2; do
+        name="timeline $k"
+        step 120 "$name" python3 -m bench.startup_timeline --views-shown 3 -- infer "$scene" \
+          --out "$(mktemp -d /tmp/tl.XXXXXX)/o" "${INFER[@]}" --write-processes 0
+        echo "$name (steps of 20 ms or more; the ticker):" >> "$sum"
+        sed -n "/^=== $name:/,\$p" "$log" | grep -E '^(end to end|  of which)' >> "$sum"
+        sed -n "/^=== $name:/,\$p" "$log" | awk -F'|' '/^\| [0-9.]+ \| [0-9.]+ \| [0-9.]+ \|/ && $4 + 0 >= 20' >> "$sum"
+        sed -n "/^=== $name:/,\$p" "$log" | sed -n '/^the ticker/,/^$/p' | grep -E '^\| [0-9]' >> "$sum"
+      done ;;
+    tprof)  # torch.profiler over the first view, the libraries primed on a thread as `aramvs infer` does
+      step 120 "torch profile first view" python3 -m bench.startup_profile "$scene" --device cuda --amp bf16 \
+        --max-size 1280 --views 3 --prime thread --torch-profile
+      echo "torch profile first view:" >> "$sum"
+      sed -n "/^=== torch profile first view:/,\$p" "$log" | grep -E '^\| (view|prime thread: finished|waiting|total)' >> "$sum"
+      sed -n "/^=== torch profile first view:/,\$p" "$log" | sed -n '/^torch.profiler over the first view/,/^Self CPU time total/p' \
+        | head -48 >> "$sum" ;;
     compile)  # Python's byte code of this tree, the overlays' copies and Warp, as pip writes it on install
       step 120 "compileall" python3 -m compileall -q -j 8 aramvs kernels bench /tmp/site/warp \
         $( [ -d /tmp/old ] && echo /tmp/old/aramvs /tmp/old/kernels ) $( [ -d /tmp/old2 ] && echo /tmp/old2/aramvs /tmp/old2/kernels ) ;;

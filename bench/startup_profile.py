@@ -44,6 +44,10 @@ def main(argv=None) -> int:
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     p.add_argument("--feature-cache-mib", type=int, default=1024, help="as `aramvs infer --feature-cache-mib` (0: off)")
     p.add_argument("--profile", action="store_true", help="cProfile of the first view: its top functions")
+    p.add_argument("--torch-profile", action="store_true",
+                   help="torch.profiler over the first view (CPU and, on CUDA, the runtime calls and kernels): the "
+                        "operators and runtime calls by their own host time (cudaMalloc, module loads inside "
+                        "cudaLaunchKernel, cuDNN's plans inside the convolutions), the profiler started before the view")
     p.add_argument("--sync-debug", action="store_true",
                    help="CUDA: run the last view once more with torch's sync debug mode and list the "
                         "operations that made the host wait for the device (there should be none)")
@@ -166,15 +170,22 @@ def main(argv=None) -> int:
         rows.append((f"view {ds.items[i0][1]} on a thread of its own first: network", done["s"]))
         t[0] = time.perf_counter()
         del own, item0
-    prof_text = None
+    prof_text = torch_text = None
     split = []  # per view: the host's time queueing the pass, the device's time of it (ms)
     for step_i, i in enumerate(todo):
         item = load_item(ds, i, pin=cuda)
         step(f"view {ds.items[i][1]}: read")
         prof = cProfile.Profile() if (args.profile and step_i == 0) else None
+        tprof = _torch_profiler(cuda) if (args.torch_profile and step_i == 0) else None
+        if tprof is not None:
+            tprof.start()  # its own start-up (CUPTI's) before the view's clock
+            t[0] = time.perf_counter()
         with (prof if prof is not None else nullcontext()):
             launched = launch_view(model, item, dev, args.amp, ds.items[i][1], features=features, step=step_i)
             secs = launched.wait()
+        if tprof is not None:
+            tprof.stop()
+            torch_text = tprof.key_averages().table(sort_by="self_cpu_time_total", row_limit=40, max_name_column_width=70)
         split.append((ds.items[i][1], 1000 * launched.host_seconds, 1000 * secs))
         if prof is not None:
             s = io.StringIO()
@@ -200,12 +211,22 @@ def main(argv=None) -> int:
             print(f"  {n} x {where}")
     if prof_text:
         print("\ncProfile of the first view (tottime):\n" + prof_text)
+    if torch_text:
+        print("\ntorch.profiler over the first view (by own host time):\n" + torch_text)
     if args.json:
         Path(args.json).write_text(json.dumps({"device": device_name(dev), "rows": [
             {"what": w, "s": round(s, 4)} for w, s in rows], "views": [
             {"view": v, "host_queue_ms": round(h, 2), "device_ms": round(d, 2)} for v, h, d in split],
-            "sync_points": syncs}, indent=1))
+            "sync_points": syncs, "torch_profile": torch_text}, indent=1))
     return 0
+
+
+def _torch_profiler(cuda: bool):
+    """A torch.profiler recording the host's operators and, on CUDA, the runtime calls and kernels."""
+    from torch.profiler import ProfilerActivity, profile
+
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
+    return profile(activities=acts)
 
 
 def _sync_points(model, item, dev, amp: str, vid: int) -> dict[str, int]:

@@ -52,7 +52,7 @@ import warp as wp
 from aramvs.runtime import runtime
 
 from . import _launch
-from .cost_volume import _clamp0, _inside, _project
+from ._projection import _clamp0, _inside, _project
 
 # The backward is hand-written (above): no adjoint code (half the build time).
 wp.set_module_options({"enable_backward": False})

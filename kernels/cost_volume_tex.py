@@ -12,7 +12,7 @@ texels for 16-bit features, float32 otherwise; sampled in float32), unnormalised
 stacks ``B * V * G`` tiles vertically, G = ceil(C / 4) channel groups a view: tile
 t = (b * V + j) * G + g holds channels 4g .. 4g + 3 of source view j of batch b in rows
 t * (H + 1) .. t * (H + 1) + H - 1, then one row of zeros. A sample with -1 < y < H (what
-:func:`cost_volume._inside` lets through) blends rows of its own tile or the zero row below
+:func:`_projection._inside` lets through) blends rows of its own tile or the zero row below
 or above it, never another tile's, so out-of-image taps are exactly zero as in the exact
 kernels; x outside the image is the texture's own border.
 
@@ -31,7 +31,7 @@ from typing import Any
 import warp as wp
 
 from . import _launch
-from .cost_volume import _inside, _project
+from ._projection import _inside, _project
 from .cost_volume_planar import CHUNK, _forward_coords, _ref_sums, _store
 
 wp.set_module_options({"enable_backward": False})

@@ -74,17 +74,23 @@ def _load(name: str) -> None:
 
         if not _launch.available(dev):
             return
-        from aramvs.kernels import cost_volume, cost_volume_planar, hypotheses
+        from aramvs.kernels import hypotheses
         from aramvs.ops._cost_volume_warp import layout
 
+        # only the layout's own kernel modules: each import declares its overloads, Python
+        # that holds the interpreter lock (the other layout's module is not used here)
         kernels = [hypotheses.adia_fwd]
         if layout(dev) == "planar":
+            from aramvs.kernels import cost_volume_planar
+
             kernels.append(cost_volume_planar.cost_volume_fwd_planar)
             if dev.type == "cuda":  # the texture sampler, the default for autocast's 16-bit features
                 from aramvs.kernels import cost_volume_tex
 
                 kernels.append(cost_volume_tex.cost_volume_fwd_tex)
         else:
+            from aramvs.kernels import cost_volume
+
             kernels.append(cost_volume.cost_volume_fwd)
         for kernel in kernels:
             _launch.preload(kernel, name)

@@ -1,6 +1,7 @@
 """aramvs.ops.startup: inference's Warp modules and the device's libraries loaded on background threads."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -42,6 +43,28 @@ class TestLoadKernelsAsync:
             print("OK")
         """)
         r = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and r.stdout.strip().endswith("OK"), r.stderr
+
+    @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp's CPU backend is not installed")
+    def test_the_planar_layout_imports_no_other_layouts_kernels(self):
+        # each kernel module's import declares its overloads (Python holding the interpreter
+        # lock): the planar layout's load leaves the vec4 module alone
+        script = textwrap.dedent("""
+            import sys
+            from aramvs.kernels import _launch
+            from aramvs.ops.startup import load_kernels_async
+            t = load_kernels_async("warp", "cpu")
+            t.join(timeout=300)
+            from aramvs.kernels import cost_volume_planar, hypotheses
+            for kernel in (cost_volume_planar.cost_volume_fwd_planar, hypotheses.adia_fwd):
+                assert (id(kernel.module), "cpu") in _launch._loaded, kernel.key
+            assert "aramvs.kernels.cost_volume" not in sys.modules
+            assert "aramvs.kernels.cost_volume_tex" not in sys.modules  # CUDA's texture sampler
+            print("OK")
+        """)
+        env = {**os.environ, "ARAMVS_CV_LAYOUT": "planar"}
+        r = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=300,
+                           env=env)
         assert r.returncode == 0 and r.stdout.strip().endswith("OK"), r.stderr
 
     @pytest.mark.skipif(not _launch.available("cpu"), reason="Warp's CPU backend is not installed")

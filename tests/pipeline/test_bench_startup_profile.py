@@ -31,3 +31,12 @@ class TestStartupProfile:
         assert rows[k]["s"] > 0
         # the main thread's first view comes after it and computes its features itself
         assert k < whats.index("view 0: read") and any(w.startswith("view 0: network (3 features") for w in whats)
+
+    def test_torch_profile_of_the_first_view(self, scene, tmp_path, capsys):
+        out = tmp_path / "startup.json"
+        assert main([str(scene), "--device", "cpu", "--amp", "off", "--max-size", "128", "--num-src", "2",
+                     "--views", "2", "--backend", "torch", "--torch-profile", "--json", str(out)]) == 0
+        assert "torch.profiler over the first view (by own host time)" in capsys.readouterr().out
+        table = json.loads(out.read_text())["torch_profile"]
+        # the first view's operators by their own time
+        assert "Self CPU time total" in table and table.count("aten::") >= 10
