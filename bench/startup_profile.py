@@ -133,7 +133,9 @@ def main(argv=None) -> int:
     step("scene opened")
     model, _ = load_model("bundled", args.backend, args.planes)
     step("bundled model loaded")
-    model = model.to(dev).eval()
+    from aramvs.devices import move_module
+
+    model = move_module(model, dev).eval()  # as infer_scene moves it
     if cuda:
         torch.cuda.synchronize(dev)
     step("model to the device")

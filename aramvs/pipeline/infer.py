@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from aramvs.devices import move_module
 from aramvs.errors import ConfigError, ResourceError
 from aramvs.ops.startup import load_kernels_async, prime_libraries_async
 from aramvs.pipeline._infer_features import FeatureCache
@@ -270,7 +271,9 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     t_model = time.perf_counter()
     clock["setup_scene"] = t_model - t_start
     try:
-        model = model.to(device).eval()  # on CUDA the first use of the device: its context starts here
+        # in one copy per dtype (each of Module.to's 408 copies waited for the interpreter
+        # lock); on CUDA the first use of the device: its context starts here
+        model = move_module(model, device).eval()
     except BaseException:
         reader.close()
         ds.image_reader.close()
