@@ -122,29 +122,26 @@ class Prefetcher:
             are useful). One thread decoding the new images of each reference could not
             keep up with the network on a GPU.
 
-        one_at_a_time: read one item at a time (the next as soon as the loop takes one) until
-            :meth:`release` is called, then ``depth + 1`` ahead. Inference reads so until its
-            first views are launched: the first item's images then have the decoders, the
-            interpreter lock and the driver to themselves, and the first view's pass (the
-            libraries' first uses, mostly waiting on the driver and the lock) does not share
-            them with the reads of eight items (bench/RESULTS.md, thirty-seventh session).
+        first_alone: read the first item alone, the others once it is read (its images then
+            have the decoders, the interpreter lock and the driver to themselves, where the
+            command's start-up already shares them: bench/RESULTS.md, thirty-seventh session).
 
-    Else all ``depth + 1`` reads start at once. The first item alone, the rest at once when it
-    was read (thirty-seventh session) or when the loop took it or one more per item taken
-    (thirty-fourth session, calls 5 and 6), was no faster end to end: the first view started
-    0.5 s sooner and took 0.6 s longer beside the other reads.
+    Else all ``depth + 1`` reads start at once. The first item alone (on the 2-core CPU 0.18 s
+    until it is there, against 2.29 s beside eight others) was tried in the thirty-fourth
+    session, the rest started when the loop took it or one more per item taken, and was no
+    faster end to end then (calls 5 and 6).
     """
 
     def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1,
-                 one_at_a_time: bool = False):
+                 first_alone: bool = False):
         self._load = load
         self._todo = deque(indices)
         self._depth = int(depth)
         n = max(1, min(int(workers), self._depth + 1))
         self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
-        self._lock = threading.Lock()  # release() fills from the loop's thread too
-        self._alone = bool(one_at_a_time)
+        self._lock = threading.RLock()  # the first read's callback fills too (at once where it is done)
+        self._alone = bool(first_alone)
 
     def start(self) -> None:
         """Start the first reads now, before the iteration asks for them (to overlap them
@@ -152,18 +149,23 @@ class Prefetcher:
         if self._pool is not None:
             self._fill()
 
-    def release(self) -> None:
-        """End the one-at-a-time reads (``one_at_a_time``): from now on ``depth + 1`` ahead."""
-        with self._lock:
-            self._alone = False
-        if self._pool is not None:
-            self._fill()
-
     def _fill(self) -> None:
         with self._lock:
             while self._todo and len(self._ahead) < (1 if self._alone else self._depth + 1):
                 i = self._todo.popleft()
-                self._ahead.append((i, self._pool.submit(self._load, i)))
+                fut = self._pool.submit(self._load, i)
+                self._ahead.append((i, fut))
+                if self._alone:
+                    fut.add_done_callback(self._first_read)
+
+    def _first_read(self, _fut: Future) -> None:
+        """The first item is read (or failed): the other reads start."""
+        with self._lock:
+            self._alone = False
+        try:
+            self._fill()
+        except RuntimeError:  # closed meanwhile: the pool takes no more work
+            pass
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
         if self._pool is None:
@@ -177,9 +179,7 @@ class Prefetcher:
                 if not self._ahead:
                     return
                 i, fut = self._ahead.popleft()
-            item = fut.result()  # a read error is raised here, at its own view
-            self._fill()  # the next read starts now, before the loop works on this item
-            yield i, item
+            yield i, fut.result()  # a read error is raised here, at its own view
 
     def close(self) -> None:
         """Drop what was loaded ahead and stop the thread (waits for the read in flight)."""

@@ -51,12 +51,12 @@ def reader(ds, indices, pin: bool, threads: int, model=None, needed=None) -> Pre
     thread), prepared for ``model`` (:func:`load_item`; ``needed``: its argument, called with
     the item's place in ``indices``). As many readers as writers: on a GPU one thread
     decoding each reference's new images was slower than the network (bench/RESULTS.md, the
-    H200 re-time). With ``pin`` (CUDA) the items are read one at a time until the caller's
-    ``release()`` (``Prefetcher(one_at_a_time=True)``)."""
+    H200 re-time). With ``pin`` (CUDA) the first item is read alone, the others once it is
+    (``Prefetcher(first_alone=True)``)."""
     steps = {i: k for k, i in enumerate(indices)}
-    # on CUDA one item at a time until the loop releases the reads ahead (its first views launched)
+    # on CUDA the first item alone, the others once it is read: it is the one the first view waits for
     return Prefetcher(lambda i: load_item(ds, i, pin, model, (lambda: needed(steps[i])) if needed else None),
-                      indices, depth=max(2, threads) if threads else 0, workers=threads, one_at_a_time=pin)
+                      indices, depth=max(2, threads) if threads else 0, workers=threads, first_alone=pin)
 
 
 def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:

@@ -45,11 +45,6 @@ from aramvs.pipeline._infer_read import load_item, open_scene, reader as start_r
 # reading threads at most (and as many image decoders), whatever the writers: a view needs about
 # one new image decoded, and eight kept the network fed on the GPU machines (bench/RESULTS.md)
 MAX_READERS = 8
-# on CUDA the items are read one at a time until this many views are launched, then
-# ``io_threads`` ahead: the first view's pass (the libraries' first uses, which wait on the
-# driver and the interpreter lock) then shares them with one read, not with nine
-# (bench/RESULTS.md, thirty-seventh session)
-READS_AHEAD_AFTER = 1
 
 
 @dataclass(frozen=True)
@@ -358,8 +353,6 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
                                        graphed=graphed)
                 if features is not None:
                     computed = features.computed - computed
-                if step + 1 == READS_AHEAD_AFTER:
-                    reader.release()  # the first passes are queued: the reads ahead start
                 pending.append((i, item, launched, computed))
                 while len(pending) > lag:
                     finish(*pending.pop(0))

@@ -224,56 +224,47 @@ class TestPrefetcher:
         p.close()
         assert most[0] >= 2  # loads overlapped
 
-    def test_one_at_a_time_until_released(self):
-        started, lock = [], threading.Lock()
+    def test_first_alone_reads_the_first_item_before_the_others(self):
+        started, first_done, lock = [], threading.Event(), threading.Lock()
 
         def load(i):
             with lock:
-                started.append(i)
+                started.append((i, first_done.is_set()))
+            if i == 0:
+                time.sleep(0.05)
+                first_done.set()
             return i
 
-        p = Prefetcher(load, range(8), depth=4, workers=4, one_at_a_time=True)
+        p = Prefetcher(load, range(8), depth=4, workers=4, first_alone=True)
         p.start()
-        it = iter(p)
-        assert next(it) == (0, 0)
-        time.sleep(0.05)
+        time.sleep(0.02)
         with lock:
-            assert started == [0, 1]  # the next read starts as the loop takes an item, one at a time
-        assert next(it) == (1, 1)
-        p.release()  # then depth + 1 ahead
+            assert started == [(0, False)]  # the others wait for it
+        first_done.wait(2)
         deadline = time.time() + 2
-        while len(started) < 7 and time.time() < deadline:
+        while len(started) < 5 and time.time() < deadline:  # filled once it is read, not when taken
             time.sleep(0.005)
         with lock:
-            assert started == list(range(7))
-        assert [i for i, _ in it] == list(range(2, 8))
+            assert len(started) == 5 and all(done for i, done in started if i > 0)
+        assert [i for i, _ in p] == list(range(8))
         p.close()
 
-    def test_one_at_a_time_with_a_failed_read(self):
+    def test_first_alone_with_a_failed_first_read(self):
         def load(i):
-            if i == 1:
-                raise ValueError("view 1 is broken")
+            if i == 0:
+                raise ValueError("view 0 is broken")
             return i
 
-        p = Prefetcher(load, range(4), depth=2, workers=2, one_at_a_time=True)
-        it = iter(p)
-        assert next(it) == (0, 0)
-        with pytest.raises(ValueError, match="view 1 is broken"):
-            next(it)
+        p = Prefetcher(load, range(4), depth=2, workers=2, first_alone=True)
+        with pytest.raises(ValueError, match="view 0 is broken"):
+            next(iter(p))
         p.close()
 
     @pytest.mark.parametrize("n", [1, 3])
-    def test_one_at_a_time_never_released_still_yields_everything(self, n):
-        p = Prefetcher(lambda i: i * 10, range(n), depth=3, workers=3, one_at_a_time=True)
+    def test_first_alone_yields_everything_in_order(self, n):
+        p = Prefetcher(lambda i: i * 10, range(n), depth=3, workers=3, first_alone=True)
         assert [(i, v) for i, v in p] == [(i, i * 10) for i in range(n)]
-        p.release()  # after the end: nothing left, nothing raised
         p.close()
-
-    def test_release_without_threads_reads_nothing(self):
-        seen = []
-        p = Prefetcher(lambda i: seen.append(i) or i, range(3), depth=0, one_at_a_time=True)
-        p.release()
-        assert seen == [] and [i for i, _ in p] == [0, 1, 2]
 
     def test_a_read_error_surfaces_at_its_own_item(self):
         def load(i):
@@ -431,30 +422,6 @@ class TestInferIOThreads:
         assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
         logged = [line for line in (outs[3] / "infer_log.jsonl").read_text().splitlines() if line]
         assert len(logged) == 6
-
-    def test_the_reads_ahead_start_after_the_first_launches(self, scene, ckpt, tmp_path, monkeypatch):
-        from aramvs.pipeline import infer as infer_mod
-
-        events = []
-        real_reader, real_launch = infer_mod.start_reader, infer_mod.launch_view
-
-        def reader(*a, **k):
-            r = real_reader(*a, **k)
-            release = r.release
-            r.release = lambda: (events.append("release"), release())
-            return r
-
-        def launch(*a, **k):
-            events.append("launch")
-            return real_launch(*a, **k)
-
-        monkeypatch.setattr(infer_mod, "start_reader", reader)
-        monkeypatch.setattr(infer_mod, "launch_view", launch)
-        assert cli(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(tmp_path / "o"), "--io-threads", "2",
-                    "--views", "0-3", *ARGS]) == 0
-        n = infer_mod.READS_AHEAD_AFTER
-        assert events.count("launch") == 4 and events.count("release") == 1
-        assert events.index("release") == n and events[:n] == ["launch"] * n
 
     @pytest.mark.parametrize("threads", [0, 2])
     def test_timings_add_up(self, scene, ckpt, tmp_path, threads, monkeypatch):
