@@ -122,26 +122,20 @@ class Prefetcher:
             are useful). One thread decoding the new images of each reference could not
             keep up with the network on a GPU.
 
-        first_alone: read the first item alone, the others once it is read (its images then
-            have the decoders, the interpreter lock and the driver to themselves, where the
-            command's start-up already shares them: bench/RESULTS.md, thirty-seventh session).
-
-    Else all ``depth + 1`` reads start at once. The first item alone (on the 2-core CPU 0.18 s
-    until it is there, against 2.29 s beside eight others) was tried in the thirty-fourth
-    session, the rest started when the loop took it or one more per item taken, and was no
-    faster end to end then (calls 5 and 6).
+    All ``depth + 1`` reads start at once. Reading the first item alone first (on the 2-core
+    CPU 0.18 s until it is there, against 2.29 s beside eight others), then the rest at once
+    or one more per item taken, was tried and removed: the loop waited less for the first
+    item, but the reads then shared the cores and the interpreter lock with the first view,
+    and the whole command was no faster (bench/RESULTS.md, thirty-fourth session, calls 5 and 6).
     """
 
-    def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1,
-                 first_alone: bool = False):
+    def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
         self._load = load
         self._todo = deque(indices)
         self._depth = int(depth)
         n = max(1, min(int(workers), self._depth + 1))
         self._pool = ThreadPoolExecutor(n, thread_name_prefix="aramvs-read") if self._depth > 0 else None
         self._ahead: deque[tuple[int, Future]] = deque()
-        self._lock = threading.RLock()  # the first read's callback fills too (at once where it is done)
-        self._alone = bool(first_alone)
 
     def start(self) -> None:
         """Start the first reads now, before the iteration asks for them (to overlap them
@@ -150,22 +144,9 @@ class Prefetcher:
             self._fill()
 
     def _fill(self) -> None:
-        with self._lock:
-            while self._todo and len(self._ahead) < (1 if self._alone else self._depth + 1):
-                i = self._todo.popleft()
-                fut = self._pool.submit(self._load, i)
-                self._ahead.append((i, fut))
-                if self._alone:
-                    fut.add_done_callback(self._first_read)
-
-    def _first_read(self, _fut: Future) -> None:
-        """The first item is read (or failed): the other reads start."""
-        with self._lock:
-            self._alone = False
-        try:
-            self._fill()
-        except RuntimeError:  # closed meanwhile: the pool takes no more work
-            pass
+        while self._todo and len(self._ahead) < self._depth + 1:
+            i = self._todo.popleft()
+            self._ahead.append((i, self._pool.submit(self._load, i)))
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
         if self._pool is None:
@@ -173,21 +154,17 @@ class Prefetcher:
                 i = self._todo.popleft()
                 yield i, self._load(i)
             return
-        while True:
+        while self._todo or self._ahead:
             self._fill()
-            with self._lock:
-                if not self._ahead:
-                    return
-                i, fut = self._ahead.popleft()
+            i, fut = self._ahead.popleft()
             yield i, fut.result()  # a read error is raised here, at its own view
 
     def close(self) -> None:
         """Drop what was loaded ahead and stop the thread (waits for the read in flight)."""
-        with self._lock:
-            self._todo.clear()
-            for _, fut in self._ahead:
-                fut.cancel()
-            self._ahead.clear()
+        self._todo.clear()
+        for _, fut in self._ahead:
+            fut.cancel()
+        self._ahead.clear()
         if self._pool is not None:
             self._pool.shutdown(wait=True)
 

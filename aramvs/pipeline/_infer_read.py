@@ -51,12 +51,10 @@ def reader(ds, indices, pin: bool, threads: int, model=None, needed=None) -> Pre
     thread), prepared for ``model`` (:func:`load_item`; ``needed``: its argument, called with
     the item's place in ``indices``). As many readers as writers: on a GPU one thread
     decoding each reference's new images was slower than the network (bench/RESULTS.md, the
-    H200 re-time). With ``pin`` (CUDA) the first item is read alone, the others once it is
-    (``Prefetcher(first_alone=True)``)."""
+    H200 re-time)."""
     steps = {i: k for k, i in enumerate(indices)}
-    # on CUDA the first item alone, the others once it is read: it is the one the first view waits for
     return Prefetcher(lambda i: load_item(ds, i, pin, model, (lambda: needed(steps[i])) if needed else None),
-                      indices, depth=max(2, threads) if threads else 0, workers=threads, first_alone=pin)
+                      indices, depth=max(2, threads) if threads else 0, workers=threads)
 
 
 def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:

@@ -224,48 +224,6 @@ class TestPrefetcher:
         p.close()
         assert most[0] >= 2  # loads overlapped
 
-    def test_first_alone_reads_the_first_item_before_the_others(self):
-        started, first_done, lock = [], threading.Event(), threading.Lock()
-
-        def load(i):
-            with lock:
-                started.append((i, first_done.is_set()))
-            if i == 0:
-                time.sleep(0.05)
-                first_done.set()
-            return i
-
-        p = Prefetcher(load, range(8), depth=4, workers=4, first_alone=True)
-        p.start()
-        time.sleep(0.02)
-        with lock:
-            assert started == [(0, False)]  # the others wait for it
-        first_done.wait(2)
-        deadline = time.time() + 2
-        while len(started) < 5 and time.time() < deadline:  # filled once it is read, not when taken
-            time.sleep(0.005)
-        with lock:
-            assert len(started) == 5 and all(done for i, done in started if i > 0)
-        assert [i for i, _ in p] == list(range(8))
-        p.close()
-
-    def test_first_alone_with_a_failed_first_read(self):
-        def load(i):
-            if i == 0:
-                raise ValueError("view 0 is broken")
-            return i
-
-        p = Prefetcher(load, range(4), depth=2, workers=2, first_alone=True)
-        with pytest.raises(ValueError, match="view 0 is broken"):
-            next(iter(p))
-        p.close()
-
-    @pytest.mark.parametrize("n", [1, 3])
-    def test_first_alone_yields_everything_in_order(self, n):
-        p = Prefetcher(lambda i: i * 10, range(n), depth=3, workers=3, first_alone=True)
-        assert [(i, v) for i, v in p] == [(i, i * 10) for i in range(n)]
-        p.close()
-
     def test_a_read_error_surfaces_at_its_own_item(self):
         def load(i):
             if i == 2:
