@@ -127,6 +127,11 @@ class Prefetcher:
     or one more per item taken, was tried and removed: the loop waited less for the first
     item, but the reads then shared the cores and the interpreter lock with the first view,
     and the whole command was no faster (bench/RESULTS.md, thirty-fourth session, calls 5 and 6).
+    Again in the thirty-seventh session, with the rest started once the first item was read, or
+    one item at a time until the first or the second view was launched: the first view
+    started 0.5 s sooner, but it (or the captured second, or the waits for the next reads)
+    took that much longer, and the command was as fast or slower (12 runs on an H200, 12 on an
+    H100).
     """
 
     def __init__(self, load: Callable[[int], dict], indices: Iterable[int], depth: int, workers: int = 1):
