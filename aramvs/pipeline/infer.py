@@ -42,9 +42,13 @@ from aramvs.pipeline._infer_outputs import log_record, view_arrays, view_writes
 from aramvs.pipeline._infer_read import load_item, open_scene, reader as start_reader
 
 
-# reading threads at most (and as many image decoders), whatever the writers: a view needs about
-# one new image decoded, and eight kept the network fed on the GPU machines (bench/RESULTS.md)
-MAX_READERS = 8
+# reading threads at most, whatever the writers, and image decoders at most: with the feature
+# pool a view needs one or two new images, and on a 16-core H200 machine four readers and four
+# decoders kept the network fed with the loop's thread queueing a replay in 5-7 ms, where eight
+# made it 10-16 ms (each a thread more for the interpreter lock; bench/RESULTS.md, thirty-seventh
+# session)
+MAX_READERS = 4
+MAX_DECODERS = 4
 
 
 @dataclass(frozen=True)
@@ -260,7 +264,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     pin = device.type == "cuda"
     ds.pin_images = pin  # stacked straight into page-locked memory by the reading threads
     readers = min(threads, MAX_READERS)
-    ds.image_reader.start_decoders(readers)
+    ds.image_reader.start_decoders(min(threads, MAX_DECODERS))
     # the first reads start before the model goes to the device (on CUDA with the context's
     # start), so the two overlap; the reading threads' camera check uses no parameter
     # the graph runner's feature pool (made at the first view): once it is, the reading threads
