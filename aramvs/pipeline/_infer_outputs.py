@@ -94,7 +94,7 @@ def write_preview(path: Path, which: str, arrays: Mapping) -> None:
     from aramvs.viz import colorize_confidence, colorize_depth, write_png
 
     colorize = colorize_depth if which == "depth" else colorize_confidence
-    write_png(path, colorize(arrays[which]))
+    write_png(path, colorize(arrays[which]), mapped=True)
 
 
 def write_maps(depth_path: Path, conf_path: Path, arrays: Mapping) -> None:

@@ -93,7 +93,8 @@ def eval_depth_folder(pred_dir: str | Path, scene_dir: str | Path, *, config=Non
         if error_png_dir is not None:
             valid = (gt > 0) & np.isfinite(gt) & (mask if mask is not None else True)
             vmax = error_vmax or 4.0 * unit
-            write_png(Path(error_png_dir) / f"{vid:08d}.png", colorize_error(pred - gt, valid, vmax=vmax, signed=True))
+            write_png(Path(error_png_dir) / f"{vid:08d}.png", colorize_error(pred - gt, valid, vmax=vmax, signed=True),
+                      mapped=True)
     if not rows:
         raise SceneFormatError(Path(scene_dir) / "depths", "no predicted view has a GT depth map")
     return {"views": rows, "mean": acc.result("final", weighting="view"), "pooled": acc.result("final", weighting="pixel")}

@@ -101,6 +101,17 @@ class TestWritePng:
         assert np.array_equal(back, img)
         assert [p.name for p in (tmp_path / "sub").iterdir()] == ["a.png"]  # no temp file left
 
+    def test_mapped_keeps_the_pixels_and_is_smaller_for_a_map(self, tmp_path):
+        yy, xx = np.mgrid[0:240, 0:320]
+        depth = (500 + 80 * np.sin(xx / 40.0) + 40 * np.cos(yy / 30.0)).astype(np.float32)
+        depth[100:140, 50:90] = 0  # invalid: black
+        rgb = colorize_depth(depth)
+        a = write_png(tmp_path / "a.png", rgb)
+        b = write_png(tmp_path / "b.png", rgb, mapped=True)
+        for p in (a, b):
+            assert np.array_equal(cv2.imread(str(p), cv2.IMREAD_COLOR)[..., ::-1], rgb)
+        assert b.stat().st_size < a.stat().st_size  # no row filters: a map's rows repeat their colours
+
 
 def _camera(f=100.0, w=64, h=48):
     k = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
