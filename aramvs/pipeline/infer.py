@@ -43,10 +43,11 @@ from aramvs.pipeline._infer_read import load_item, open_scene, reader as start_r
 
 
 # reading threads at most, whatever the writers, and image decoders at most: with the feature
-# pool a view needs one or two new images, and on a 16-core H200 machine four readers and four
-# decoders kept the network fed with the loop's thread queueing a replay in 5-7 ms, where eight
-# made it 10-16 ms (each a thread more for the interpreter lock; bench/RESULTS.md, thirty-seventh
-# session)
+# pool a view needs one or two new images. On a 16-core H200 machine four of each ran 61-81
+# against 74-81 ms a view with eight, the loop's thread queueing a replay in 5-7 ms instead of
+# 10-16 (each reading thread is one more for the interpreter lock); on a slower host four kept
+# the loop waiting about a second for reads in all, and six were no faster (bench/RESULTS.md,
+# thirty-seventh session)
 MAX_READERS = 4
 MAX_DECODERS = 4
 
