@@ -130,7 +130,15 @@ def colorize_error(error, valid=None, *, vmax: float, signed: bool = False,
 def to_uint8_image(image) -> np.ndarray:
     """RGB image [H, W, 3] / [3, H, W] / [H, W] (uint8, or float in [0, 1]) -> uint8 [H, W, 3]."""
     a = to_numpy(image, "image")
-    if a.ndim == 3 and a.shape[0] in (1, 3) and a.shape[2] not in (1, 3):
+    chw = a.ndim == 3 and a.shape[0] in (1, 3) and a.shape[2] not in (1, 3)
+    if a.ndim == 3 and a.dtype == np.float32:
+        # the values converted in the array's own layout (a [3, H, W] network input is read
+        # plane by plane, not across its strides), the channels moved last as bytes
+        u = _float32_to_uint8(a)
+        if chw:
+            return cv2.merge(list(u)) if u.shape[0] == 3 else np.repeat(u[0][..., None], 3, axis=2)
+        a = u
+    elif chw:
         a = np.transpose(a, (1, 2, 0))
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
@@ -138,21 +146,25 @@ def to_uint8_image(image) -> np.ndarray:
         a = np.repeat(a[..., None], 3, axis=2)
     if a.ndim != 3 or a.shape[2] != 3:
         raise ConfigError(f"image must be [H, W, 3], [3, H, W] or [H, W], got {a.shape}")
-    if a.dtype == np.float32 and a.ndim == 3:
-        # float32 in one buffer, the same bytes as the float64 path below: x * 255 rounded
-        # to float32 lies on the same side of every k + 0.5 as in float64 unless it lands
-        # on it exactly; those few pixels are redone in float64
-        b = np.clip(a, 0.0, 1.0)
-        np.nan_to_num(b, copy=False, nan=0.0)
-        b *= 255
-        half = (b - np.floor(b)) == 0.5
-        np.rint(b, out=b)
-        if half.any():
-            b[half] = np.round(np.clip(a[half].astype(np.float64), 0.0, 1.0) * 255)
-        return b.astype(np.uint8)
     if a.dtype != np.uint8:
         a = np.round(np.clip(np.nan_to_num(a.astype(np.float64)), 0.0, 1.0) * 255).astype(np.uint8)
     return np.ascontiguousarray(a)
+
+
+def _float32_to_uint8(a: np.ndarray) -> np.ndarray:
+    """round(clip(nan_to_num(a), 0, 1) * 255) as uint8, of float32 ``a``, in float32: x * 255
+    rounded to float32 lies on the same side of every k + 0.5 as in float64 unless it lands on
+    it exactly; those few values are redone in float64 (so the bytes are the float64 formula's).
+    ``fmax``/``fmin`` clip with NaN to 0 and the infinities to the ends, in two passes."""
+    b = np.fmax(a, np.float32(0.0))
+    np.fmin(b, np.float32(1.0), out=b)
+    b *= 255
+    r = np.rint(b)
+    np.subtract(b, r, out=b)
+    half = np.abs(b, out=b) == 0.5
+    if half.any():
+        r[half] = np.round(np.clip(a[half].astype(np.float64), 0.0, 1.0) * 255)
+    return r.astype(np.uint8)
 
 
 #: PNG settings of colour-mapped maps (:func:`write_png` ``mapped=True``): no row filter, zlib
