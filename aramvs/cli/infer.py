@@ -38,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--amp", choices=("off", "bf16"), default="off", help="bf16 autocast on CUDA")
     p.add_argument("--no-previews", action="store_true", help="skip the colour PNG previews")
     p.add_argument("--io-threads", type=int, default=None,
-                   help="threads writing finished views while the next runs, and as many (at most 8) reading ahead; "
+                   help="threads writing finished views while the next runs, and as many (at most 4) reading ahead; "
                         "0: read, compute and write one after the other (default: all cores but two, 2 to 14, "
                         "on CUDA; 0 on the CPU)")
     p.add_argument("--write-processes", type=int, default=0,
