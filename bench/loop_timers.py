@@ -30,11 +30,13 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from bench._inprocess import Patches, check_infer, own_and_command
+
 MAIN = threading.get_ident()
 # phase of the main thread: the launches started so far decide it
 _state = {"launches": 0}
 _times: dict[tuple[str, str], list[float]] = defaultdict(list)
-_originals: list[tuple[object, str, object, bool]] = []  # (owner, attr, what was there, in its own __dict__)
+_patches = Patches()
 
 
 def _phase() -> str:
@@ -44,25 +46,24 @@ def _phase() -> str:
 
 def _wrap(owner, attr: str, name: str, *, counts_launch: bool = False) -> None:
     """Replace ``owner.attr`` by a timer around it that records calls from the main thread."""
-    own = not isinstance(owner, type) or attr in owner.__dict__
-    fn = owner.__dict__[attr] if isinstance(owner, type) and own else getattr(owner, attr)
-    _originals.append((owner, attr, fn, own))
-    raw = fn.__func__ if isinstance(fn, staticmethod) else fn
 
-    @functools.wraps(raw)
-    def timed(*a, **k):
-        if threading.get_ident() != MAIN:
-            return raw(*a, **k)
-        if counts_launch:
-            _state["launches"] += 1
-        phase = _phase()
-        t0 = time.perf_counter()
-        try:
-            return raw(*a, **k)
-        finally:
-            _times[(phase, name)].append(time.perf_counter() - t0)
+    def make(raw):
+        @functools.wraps(raw)
+        def timed(*a, **k):
+            if threading.get_ident() != MAIN:
+                return raw(*a, **k)
+            if counts_launch:
+                _state["launches"] += 1
+            phase = _phase()
+            t0 = time.perf_counter()
+            try:
+                return raw(*a, **k)
+            finally:
+                _times[(phase, name)].append(time.perf_counter() - t0)
 
-    setattr(owner, attr, staticmethod(timed) if isinstance(fn, staticmethod) else timed)
+        return timed
+
+    _patches.replace(owner, attr, make)
 
 
 def install() -> None:
@@ -118,12 +119,7 @@ def uninstall() -> None:
     """Put back what :func:`install` replaced (in reverse order) and forget the times."""
     if _on_gc in gc.callbacks:
         gc.callbacks.remove(_on_gc)
-    while _originals:
-        owner, attr, fn, own = _originals.pop()
-        if own:
-            setattr(owner, attr, fn)
-        else:  # inherited: the wrapper goes, the base class's is found again
-            delattr(owner, attr)
+    _patches.restore()
     _times.clear()
     _state["launches"] = 0
 
@@ -156,18 +152,16 @@ def main(argv=None) -> int:
 
         print(f"imports {infer.__file__} and {_infer_graph.__file__}")
         return 0
-    if "--" not in argv:
-        print(__doc__, file=sys.stderr)
+    split = own_and_command(argv, __doc__)
+    if split is None:
         return 2
-    cut = argv.index("--")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="also write the rows here")
     p.add_argument("--switch-interval", type=float, default=None,
                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
-    args = p.parse_args(argv[:cut])
-    command = argv[cut + 1:]
-    if not command or command[0] != "infer":
-        p.error("the command after -- must be `infer SCENE --out DIR ...`")
+    args = p.parse_args(split[0])
+    command = split[1]
+    check_infer(p, command)
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
     install()

@@ -20,6 +20,8 @@ import pstats
 import sys
 from pathlib import Path
 
+from bench._inprocess import check_infer, own_and_command
+
 
 def _rows(stats: pstats.Stats, key: str, top: int) -> list[dict]:
     """The ``top`` functions by ``key`` ("tottime" or "cumulative") as dicts."""
@@ -34,17 +36,15 @@ def _rows(stats: pstats.Stats, key: str, top: int) -> list[dict]:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if "--" not in argv:
-        print(__doc__, file=sys.stderr)
+    split = own_and_command(argv, __doc__)
+    if split is None:
         return 2
-    cut = argv.index("--")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--top", type=int, default=30, help="functions listed per table")
     p.add_argument("--json", default=None, help="also write both tables here")
-    args = p.parse_args(argv[:cut])
-    command = argv[cut + 1:]
-    if not command or command[0] != "infer":
-        p.error("the command after -- must be `infer SCENE --out DIR ...`")
+    args = p.parse_args(split[0])
+    command = split[1]
+    check_infer(p, command)
     from aramvs.cli.main import main as cli
 
     prof = cProfile.Profile()

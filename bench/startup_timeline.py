@@ -23,13 +23,15 @@ import threading
 import time
 from pathlib import Path
 
+from bench._inprocess import Patches, check_infer, own_and_command
+
 BIN_S = 0.05  # the ticker's table: one row per this many seconds
 TICK_S = 0.001
 
 _state: dict = {"t0": None, "launches": 0, "stop_after": 3, "cut": None}
 _events: list[tuple[str, str, float, float]] = []  # (thread, step, start, end), perf_counter seconds
 _ticks: list[tuple[float, float]] = []  # (when the ticker slept, how late it woke), seconds
-_originals: list[tuple[object, str, object, bool]] = []
+_patches = Patches()
 _lock = threading.Lock()
 
 
@@ -45,30 +47,29 @@ def _wrap(owner, attr: str, step, *, keep=None, min_ms: float = 0.0, origin: boo
     does one shorter than ``min_ms`` (the lookups once a thing is loaded);
     ``origin``: the first call sets the clock's 0;
     ``launch``: the call is a view's launch (the recording ends with the ``--views-shown``-th)."""
-    own = not isinstance(owner, type) or attr in owner.__dict__
-    fn = owner.__dict__[attr] if isinstance(owner, type) and own else getattr(owner, attr)
-    _originals.append((owner, attr, fn, own))
-    raw = fn.__func__ if isinstance(fn, staticmethod) else fn
 
-    @functools.wraps(raw)
-    def timed(*a, **k):
-        t0 = time.perf_counter()
-        if origin and _state["t0"] is None:
-            _state["t0"] = t0
-        try:
-            return raw(*a, **k)
-        finally:
-            t1 = time.perf_counter()
-            if _recording(t0) and t1 - t0 >= min_ms / 1000 and (keep is None or keep(a, k)):
-                with _lock:
-                    name = step(a, k) if callable(step) else step
-                    _events.append((threading.current_thread().name, name, t0, t1))
-            if launch and _state["t0"] is not None:
-                _state["launches"] += 1
-                if _state["launches"] >= _state["stop_after"] and _state["cut"] is None:
-                    _state["cut"] = t1
+    def make(raw):
+        @functools.wraps(raw)
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            if origin and _state["t0"] is None:
+                _state["t0"] = t0
+            try:
+                return raw(*a, **k)
+            finally:
+                t1 = time.perf_counter()
+                if _recording(t0) and t1 - t0 >= min_ms / 1000 and (keep is None or keep(a, k)):
+                    with _lock:
+                        name = step(a, k) if callable(step) else step
+                        _events.append((threading.current_thread().name, name, t0, t1))
+                if launch and _state["t0"] is not None:
+                    _state["launches"] += 1
+                    if _state["launches"] >= _state["stop_after"] and _state["cut"] is None:
+                        _state["cut"] = t1
 
-    setattr(owner, attr, staticmethod(timed) if isinstance(fn, staticmethod) else timed)
+        return timed
+
+    _patches.replace(owner, attr, make)
 
 
 def install() -> None:
@@ -112,12 +113,7 @@ def install() -> None:
 
 def uninstall() -> None:
     """Put back what :func:`install` replaced and forget what was recorded."""
-    while _originals:
-        owner, attr, fn, own = _originals.pop()
-        if own:
-            setattr(owner, attr, fn)
-        else:
-            delattr(owner, attr)
+    _patches.restore()
     _events.clear()
     _ticks.clear()
     _state.update(t0=None, launches=0, cut=None)
@@ -167,19 +163,17 @@ def report() -> dict:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if "--" not in argv:
-        print(__doc__, file=sys.stderr)
+    split = own_and_command(argv, __doc__)
+    if split is None:
         return 2
-    cut = argv.index("--")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--views-shown", type=int, default=3,
                    help="record until this many views have been launched (default 3: the first, the captured "
                         "second and one replay)")
     p.add_argument("--json", default=None, help="also write the tables here")
-    args = p.parse_args(argv[:cut])
-    command = argv[cut + 1:]
-    if not command or command[0] != "infer":
-        p.error("the command after -- must be `infer SCENE --out DIR ...`")
+    args = p.parse_args(split[0])
+    command = split[1]
+    check_infer(p, command)
     if args.views_shown < 1:
         p.error("--views-shown must be >= 1")
     install()
