@@ -68,7 +68,9 @@ def move_module(module: torch.nn.Module, device: torch.device | str) -> torch.nn
     for the network. Each is a call into torch that lets go of the interpreter lock and waits
     to get it back, and at `aramvs infer`'s start the lock is shared by a dozen threads
     (Warp's import and kernel loading, the reading and decoding threads, the library priming):
-    on the GPU machines the model's move then took 0.5-0.8 s of the set-up (bench/RESULTS.md,
+    on the GPU machines the model's move took 0.5-0.8 s of the set-up. In one copy it took
+    0.23-0.37 s where the start was lighter, but alone it made the whole command no faster (the
+    move then waited for the CUDA context and the lock in other calls: bench/RESULTS.md,
     thirty-seventh session). Here the tensors are packed into one host block per dtype (each
     at a :data:`MOVE_ALIGN_BYTES` boundary), copied once, and every parameter and buffer
     becomes a view of its block on the device (parameters keep their objects: ``.data`` is
@@ -116,19 +118,20 @@ def _move_packed(module: torch.nn.Module, device: torch.device) -> torch.nn.Modu
         off = -(-sizes.get(t.dtype, 0) // align) * align
         place[id(t)] = (t.dtype, off)
         sizes[t.dtype] = off + t.numel()
-    host = {dt: torch.zeros(n, dtype=dt) for dt, n in sizes.items()}
-    for _, _, t, _ in slots:
-        dt, off = place[id(t)]
-        host[dt][off:off + t.numel()].copy_(t.reshape(-1))
-    blocks = {dt: h.to(device) for dt, h in host.items()}
-    moved: dict[int, torch.Tensor] = {}
-    for owner, name, t, is_param in slots:
-        new = moved.get(id(t))
-        if new is None:
+    with torch.no_grad():  # the parameters' values only: no autograd record of the packing
+        host = {dt: torch.zeros(n, dtype=dt) for dt, n in sizes.items()}
+        for _, _, t, _ in slots:
             dt, off = place[id(t)]
-            new = moved[id(t)] = torch.as_strided(blocks[dt], t.shape, t.stride(), off)
-        if is_param:
-            t.data = new
-        else:
-            owner._buffers[name] = new
+            host[dt][off:off + t.numel()].copy_(t.reshape(-1))
+        blocks = {dt: h.to(device) for dt, h in host.items()}
+        moved: dict[int, torch.Tensor] = {}
+        for owner, name, t, is_param in slots:
+            new = moved.get(id(t))
+            if new is None:
+                dt, off = place[id(t)]
+                new = moved[id(t)] = torch.as_strided(blocks[dt], t.shape, t.stride(), off)
+            if is_param:
+                t.data = new
+            else:
+                owner._buffers[name] = new
     return module

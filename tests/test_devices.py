@@ -76,6 +76,8 @@ class TestMoveModule:
         # the parameter objects are kept (optimisers and caches holding them stay valid)
         assert all(p is params[n] for n, p in m.named_parameters(remove_duplicate=False))
         assert {n: p.requires_grad for n, p in m.named_parameters(remove_duplicate=False)} == grads
+        assert all(p.is_leaf and p.grad_fn is None and p.grad is None for p in m.parameters())
+        assert all(b.grad_fn is None and not b.requires_grad for b in m.buffers())
         assert m.tied.weight is m[6].weight
         # one block per dtype, every tensor at an aligned place in it
         floats = [t for t in list(m.parameters()) + list(m.buffers()) if t.dtype == torch.float32]
