@@ -169,8 +169,9 @@ def _float32_to_uint8(a: np.ndarray) -> np.ndarray:
 
 #: PNG settings of colour-mapped maps (:func:`write_png` ``mapped=True``): no row filter, zlib
 #: level 1. A map's colours repeat along rows and columns, so the filters OpenCV tries by default
-#: gain nothing: DTU depth and confidence previews at 1280x960 encoded 1.5-2.5x faster and came
-#: out 2-3x smaller (0.35-0.55 against 0.8-1.8 MB). Photos keep OpenCV's default.
+#: gain little: on the 2-core CPU a noisy synthetic 1280x960 depth preview encoded in 38 against
+#: 53 ms (1.5 against 2.3 MB), the demo's smoother maps (upsampled to 1280x960) in 15-19 against
+#: 24-48 ms and 2-3x smaller (bench/RESULTS.md, thirty-seventh session). Photos keep OpenCV's default.
 MAPPED_PNG = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1)
 
 
