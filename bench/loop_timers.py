@@ -74,7 +74,7 @@ def install() -> None:
 
     _wrap(infer, "launch_view", "launch_view", counts_launch=True)
     for attr in ("load_kernels_async", "open_scene", "_prepare_output", "_shard_views", "start_reader",
-                 "_feature_cache", "_graphed", "view_arrays", "view_writes", "_progress_bar"):
+                 "_feature_cache", "_graphed", "view_arrays", "view_writes", "_progress_bar", "move_module"):
         if hasattr(infer, attr):
             _wrap(infer, attr, attr)
     _wrap(_infer_io.Prefetcher, "start", "Prefetcher.start")

@@ -105,8 +105,7 @@ def install() -> None:
     _wrap(_infer_memory.MemoryGuard, "check", "MemoryGuard.check")
     _wrap(_infer_graph.GraphedNetwork, "__init__", "GraphedNetwork.__init__")
     _wrap(_infer_launch.LaunchedView, "wait", "a view's maps waited for (LaunchedView.wait)")
-    _wrap(torch.nn.Module, "to", "Module.to (the model's move)",
-          keep=lambda a, k: isinstance(a[0], torch.nn.Module) and len(list(a[0].children())) > 0)
+    _wrap(infer, "move_module", "the model's move (move_module)")
     _wrap(torch, "empty", "torch.empty(pin_memory=True)", keep=lambda a, k: bool(k.get("pin_memory")))
     _wrap(torch.Tensor, "pin_memory", "Tensor.pin_memory")
 
