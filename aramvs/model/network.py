@@ -22,6 +22,7 @@ from torch import nn
 from aramvs.geometry import stage_projections, upsample_to
 from aramvs.model.adrp import ADRP
 from aramvs.model.aspfnet import ASPFNet
+from aramvs.model.camera_check import check_camera_values
 from aramvs.model.config import STAGE_STRIDES, ModelConfig
 from aramvs.model.stage import DepthStage, refine_hypotheses
 from aramvs.ops import uniform_hypotheses
@@ -219,8 +220,9 @@ class ARAIMVSNet(nn.Module):
     @staticmethod
     def check_camera_values(intrinsics: torch.Tensor, extrinsics: torch.Tensor, depth_range: torch.Tensor) -> None:
         """Check camera and range values: finite, invertible intrinsics and rotations,
-        0 < min < max. On the device this reads one flag back (the input boundary of
-        :meth:`forward`: the ops inside the network read nothing back).
+        0 < min < max (:func:`aramvs.model.camera_check.check_camera_values`). On the device
+        this reads one flag back (the input boundary of :meth:`forward`: the ops inside the
+        network read nothing back); host tensors are checked with numpy.
 
         Args:
             intrinsics: [B, N, 3, 3]; extrinsics: [B, N, 4, 4]; depth_range: [B, 2].
@@ -228,27 +230,7 @@ class ARAIMVSNet(nn.Module):
         Raises:
             ValueError: naming the tensor, the batch item and the view.
         """
-        K, E = intrinsics.double(), extrinsics.double()
-        finite_k = torch.isfinite(K).flatten(2).all(2)
-        finite_e = torch.isfinite(E).flatten(2).all(2)
-        zero = torch.zeros((), dtype=K.dtype, device=K.device)
-        det_k = torch.linalg.det(torch.where(torch.isfinite(K), K, zero))
-        det_r = torch.linalg.det(torch.where(torch.isfinite(E), E, zero)[..., :3, :3])
-        scale = torch.where(torch.isfinite(K), K, zero).abs().amax((-1, -2)) ** 3
-        bad = torch.stack([~finite_k, ~finite_e, finite_k & ~(det_k.abs() > 1e-12 * scale),
-                           finite_e & ~(det_r.abs() > 1e-12)])  # [4, B, N]
-        r = depth_range.double()
-        bad_range = ~(torch.isfinite(r).all(1) & (r[:, 0] > 0) & (r[:, 1] > r[:, 0]))
-        if not bool(bad.any() | bad_range.any()):  # the one read-back of a good batch
-            return
-        for k, (name, what) in enumerate((("intrinsics", "contains NaN or Inf"), ("extrinsics", "contains NaN or Inf"),
-                                          ("intrinsics", "is singular"), ("extrinsics", "has a singular rotation"))):
-            if bool(bad[k].any()):
-                b, v = (int(i) for i in bad[k].nonzero()[0])
-                raise ValueError(f"{name} of batch item {b}, view {v} {what}")
-        b = int(bad_range.nonzero()[0])
-        raise ValueError(f"depth_range of batch item {b} must be finite with 0 < min < max, "
-                         f"got {depth_range[b].tolist()}")
+        check_camera_values(intrinsics, extrinsics, depth_range)
 
     def _check_batchnorm_sizes(self, B: int, H: int, W: int, num_stages: int) -> None:
         """BatchNorm in training mode needs > 1 value per channel at every U-Net level."""
