@@ -117,9 +117,13 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
     (:func:`~aramvs.data.images.read_resized`, and its check of their size); ``plan`` is then
     required.
     ``only``: read and stack only the images at these positions (a consumer that reads no
-    others, e.g. inference whose feature pool holds the other views' maps); the others are
-    not read, and their place in ``images`` holds no defined values. The item's
-    "images_read" then lists the positions. ``plan`` is then required.
+    others, e.g. inference whose feature pool holds the other views' maps): the item's
+    "images" is then [len(only), C, h, w], those images in the order of their positions, and
+    its "images_read" lists the positions (sorted; :func:`item_image` finds one); the item's
+    views are still all of them (``intrinsics`` [N, 3, 3]: :func:`item_views`). ``plan`` is
+    then required. Page-locked, the stack so takes one or two images' memory instead of
+    all of them (torch's pinned-memory cache rounds a block up to a power of two: 128 MiB
+    for seven 1280x960 images, 16 MiB for one).
     """
     n_views = len(image_paths)
     if only is not None:
@@ -144,15 +148,7 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
                                        f"{image_paths[0].name} is {hw[1]}x{hw[0]}")
     plan = plan or plan_image(hw, **plan_kw)
     dtype = _TORCH_DTYPES.get(imgs[0].dtype.type)
-    if only is not None:
-        C = imgs[0].shape[2] if imgs[0].ndim == 3 else 1
-        shape = (n_views, C) + tuple(plan.out_hw)
-        images = _pinned_empty(shape, dtype) if pin_images and dtype is not None else \
-            torch.zeros(shape, dtype=dtype or torch.float32)
-        a = images.numpy()
-        for k, img in zip(only, imgs):
-            plan.stack_chw([img], out=a[k:k + 1], resized=resized)
-    elif pin_images and dtype is not None:  # another dtype: stacked as below (its consumer pins it)
+    if pin_images and dtype is not None:  # another dtype: stacked as below (its consumer pins it)
         C = imgs[0].shape[2] if imgs[0].ndim == 3 else 1
         images = _pinned_empty((len(imgs), C) + tuple(plan.out_hw), dtype)
         plan.stack_chw(imgs, out=images.numpy(), resized=resized)
@@ -186,3 +182,24 @@ def build_item(image_paths: Sequence[Path], Ks: Sequence[np.ndarray], Es: Sequen
     if only is not None:
         item["images_read"] = only
     return item
+
+
+def item_views(item: dict) -> int:
+    """The number of views N of an item (also of one with only some images read:
+    :func:`build_item`'s ``only``)."""
+    return int(item["intrinsics"].shape[0])
+
+
+def item_image(images: torch.Tensor, images_read: Sequence[int] | None, pos: int) -> torch.Tensor:
+    """The image of view ``pos`` of an item's ``images`` ([n, C, H, W], or batched [B, n, C, H,
+    W]: then [B, C, H, W]), given its "images_read" (None: every view's image, n = N).
+
+    Raises:
+        ValueError: the view's image was not read.
+    """
+    k = pos
+    if images_read is not None:
+        if pos not in images_read:
+            raise ValueError(f"internal: the image of view {pos} was not read (only {list(images_read)})")
+        k = list(images_read).index(pos)
+    return images[k] if images.dim() == 4 else images[:, k]

@@ -29,6 +29,7 @@ from contextlib import nullcontext
 
 import torch
 
+from aramvs.data._items import item_image
 from aramvs.pipeline._infer_pool import FeaturePool
 
 #: the network's inputs, in its argument order (the dataset item's keys)
@@ -104,16 +105,21 @@ class GraphedNetwork:
         pool, images = self.pool, inputs["images"]
         first = None
         if pool.maps is None:
-            first = pool.extract(images[0, :1])  # its size sizes the pool
-            if not pool.make(first, images, self.device):
+            first = pool.extract(self._image(images, 0))  # its size sizes the pool
+            if not pool.make(first, images, self.device, views=inputs["intrinsics"].shape[1]):
                 return None
         slots, new = pool.slots.assign(step)
         self._check_read(new)
         for pos, s in new:
-            maps = first if pos == 0 and first is not None else pool.extract(images[0, pos:pos + 1])
+            maps = first if pos == 0 and first is not None else pool.extract(self._image(images, pos))
             pool.store(maps, torch.full((1,), s, dtype=torch.long, device=self.device))
         idx = torch.tensor(slots, dtype=torch.long).pin_memory().to(self.device, non_blocking=True)
-        return self._network(images[:, :1], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
+        return self._network(self._image(images, 0)[:, None], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
+
+    def _image(self, images: torch.Tensor, pos: int) -> torch.Tensor:
+        """View ``pos``'s image [1, 3, H, W] of the call's ``images`` [1, n, 3, H, W] (n: the
+        images read, :func:`aramvs.data._items.item_image`)."""
+        return item_image(images, self._read, pos)
 
     def _check_read(self, new: list[tuple[int, int]]) -> None:
         """The pass reads the reference and the ``new`` views' images: were they read?"""
@@ -138,13 +144,16 @@ class GraphedNetwork:
         positions of ``images`` that hold the item's images where only those were read
         (:meth:`FeaturePool.images_needed`), checked against what the pass reads."""
         inputs = dict(zip(INPUTS, (images, intrinsics, extrinsics, depth_range)))
-        if step is not None and (self.pool is None or not self.pool.serves(images)):
+        views = intrinsics.shape[1]  # images holds only the images read where some were
+        if step is not None and (self.pool is None or not self.pool.serves(images, views=views)):
             step = None
         if images_read is not None and step is None:
             raise RuntimeError(f"internal: an item with only its images {list(images_read)} read reached the "
                                f"whole network")
         self._read = images_read
-        key = (step is not None,) + tuple((tuple(t.shape), t.dtype) for t in inputs.values())
+        # the item's shapes with all its views (one graph whatever the images read)
+        shapes = [(1, views, *images.shape[2:])] + [tuple(t.shape) for t in inputs.values()][1:]
+        key = (step is not None,) + tuple((s, t.dtype) for s, t in zip(shapes, inputs.values()))
         state = self._shapes.get(key)
         if state is not None and state.graph is not None and self.failure is None:
             return self._replay(state, inputs, step, packed)
@@ -201,10 +210,10 @@ class GraphedNetwork:
             slots, new = self.pool.slots.assign(step)
             self._check_read(new)
             for pos, s in new:
-                state.feature_inputs["image"].copy_(images[0, pos:pos + 1], non_blocking=True)
+                state.feature_inputs["image"].copy_(self._image(images, pos), non_blocking=True)
                 state.feature_inputs["slot"].fill_(s)
                 state.feature_graph.replay()
-            state.inputs["ref"].copy_(images[:, :1], non_blocking=True)
+            state.inputs["ref"].copy_(self._image(images, 0)[:, None], non_blocking=True)
         if state.packed is not None and packed is not None and packed.shape == state.packed.shape:
             if slots is not None:
                 packed.numpy()[-len(slots):] = slots  # host memory of this item's own: no torch call
@@ -228,7 +237,7 @@ class GraphedNetwork:
         image into one slot, and the rest on the slots of an item. On failure: note why and
         run ``inputs`` eagerly instead (its outputs then belong to the ``caller``'s stream)."""
         images = inputs["images"]
-        n = images.shape[1]
+        n = inputs["intrinsics"].shape[1]
         if packed is not None and packed.numel() == packed_size(n) and packed.dtype == inputs["intrinsics"].dtype:
             state.packed = _to_device(packed, self.device)
             K, E, r, idx = unpack_inputs(state.packed, n)
@@ -241,8 +250,9 @@ class GraphedNetwork:
         else:
             if idx is None:
                 idx = torch.zeros(n, dtype=torch.long, device=self.device)
-            state.inputs.update(ref=images[:, :1].clone(), idx=idx)
-            state.feature_inputs = {"image": images[0, :1].clone(),
+            ref = self._image(images, 0)
+            state.inputs.update(ref=ref[:, None].clone(), idx=idx)
+            state.feature_inputs = {"image": ref.clone(),
                                     "slot": torch.zeros(1, dtype=torch.long, device=self.device)}
         graph = torch.cuda.CUDAGraph()
         try:

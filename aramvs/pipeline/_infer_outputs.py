@@ -14,10 +14,12 @@ import numpy as np
 def reference_image(item: dict, plan) -> np.ndarray:
     """The item's reference image inside the padding as uint8 [h, w, 3], as ``images/`` gets
     it (:func:`aramvs.viz.to_uint8_image` of the network's input)."""
+    from aramvs.data._items import item_image
     from aramvs.viz import to_uint8_image
 
     ys, xs = plan.valid_window
-    return np.ascontiguousarray(to_uint8_image(item["images"][0, :, ys, xs].numpy()))
+    ref = item_image(item["images"], item.get("images_read"), 0)
+    return np.ascontiguousarray(to_uint8_image(ref[:, ys, xs].numpy()))
 
 
 def view_arrays(item: dict, plan, maps: dict, alloc=None) -> Mapping:

@@ -64,11 +64,12 @@ class FeaturePool:
         """Device bytes the pool holds."""
         return sum(m.numel() * m.element_size() for m in self.maps or ())
 
-    def serves(self, images: torch.Tensor) -> bool:
+    def serves(self, images: torch.Tensor, views: int | None = None) -> bool:
         """Whether the pool takes an item of ``images`` [1, N, 3, H, W] (its first item's size,
         or any while it is not made yet): not where the run uses no more views than one item
-        has (nothing would be reused)."""
-        return self._serves(images.shape[1], tuple(images.shape[2:]))
+        has (nothing would be reused). ``views``: the item's N where ``images`` holds only the
+        images read."""
+        return self._serves(images.shape[1] if views is None else views, tuple(images.shape[2:]))
 
     def _serves(self, views: int, image_shape: tuple[int, ...]) -> bool:
         if self.disabled is not None or self._distinct <= views:
@@ -143,13 +144,16 @@ class FeaturePool:
         them ([N, C_k, h_k, w_k], in the feature network's memory layout)."""
         return [pool.index_select(0, idx).permute(_inverse(perm)) for pool, perm in zip(self.maps, self._perms)]
 
-    def make(self, first: list[torch.Tensor], images: torch.Tensor, device: torch.device) -> bool:
-        """Size and allocate the pool from one image's maps ``first``; False (and
-        :attr:`disabled` set) if it could hold no more than one item's views. A :meth:`plan`
-        made for this image size and as many slots is kept (its :meth:`images_needed` are the
-        pool's); else the slots are planned again here (:attr:`replanned`)."""
+    def make(self, first: list[torch.Tensor], images: torch.Tensor, device: torch.device,
+             views: int | None = None) -> bool:
+        """Size and allocate the pool from one image's maps ``first`` (of the item's
+        ``images`` [1, N, 3, H, W]; ``views``: its N where they are only the images read);
+        False (and :attr:`disabled` set) if it could hold no more than one item's views. A
+        :meth:`plan` made for this image size and as many slots is kept (its
+        :meth:`images_needed` are the pool's); else the slots are planned again here
+        (:attr:`replanned`)."""
         self.image_shape = tuple(images.shape[2:])
-        n = images.shape[1]
+        n = images.shape[1] if views is None else views
         per_image = sum(m.numel() * m.element_size() for m in first)
         slots = self._budget_slots(per_image)
         if device.type == "cuda":

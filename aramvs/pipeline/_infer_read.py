@@ -13,7 +13,8 @@ from pathlib import Path
 import torch
 
 from aramvs.errors import ConfigError
-from aramvs.pipeline._infer_graph import INPUTS, pack_inputs
+from aramvs.data._items import item_views
+from aramvs.pipeline._infer_graph import INPUTS, pack_inputs, unpack_inputs
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher
 from aramvs.pipeline._infer_launch import camera_error
 from aramvs.pipeline._infer_outputs import reference_image
@@ -70,7 +71,10 @@ def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:
     four inputs as views with a batch dimension of 1 (each torch call the loop's thread makes
     waits for the interpreter lock on its way back: bench/RESULTS.md, thirty-second session),
     and on CUDA "packed", the small inputs in one page-locked buffer
-    (:func:`~aramvs.pipeline._infer_graph.pack_inputs`) for the graph runner.
+    (:func:`~aramvs.pipeline._infer_graph.pack_inputs`) for the graph runner, of which the
+    batched small inputs are views: what goes to the device is page-locked in two blocks
+    (the images and it), and the reading thread makes a dozen torch calls fewer (each lets
+    go of the interpreter lock and waits to get it back: bench/RESULTS.md, thirty-eighth session).
 
     ``needed()``, where given, names the positions of the images the item's pass will read
     (:meth:`aramvs.pipeline._infer_pool.FeaturePool.images_needed`; None: all): only those are
@@ -85,13 +89,19 @@ def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:
     if model is not None:
         item["camera_error"] = camera_error(model, item)
         item["reference_image"] = reference_image(item, ds.plan(index))
-    if pin:  # the images are pinned already where the dataset stacks them so (ds.pin_images)
+    # the CUDA graph's small inputs in one buffer (one copy a replay)
+    packed = pack_inputs(item["intrinsics"], item["extrinsics"], item["depth_range"]) if pin and model else None
+    if packed is not None:
+        packed = packed.pin_memory()
+        images = item["images"]  # pinned already where the dataset stacks them so (ds.pin_images)
+        K, E, r, _ = unpack_inputs(packed, item_views(item))
+        item["packed"] = packed
+        item["batched"] = {"images": (images if images.is_pinned() else images.pin_memory()).unsqueeze(0),
+                           "intrinsics": K, "extrinsics": E, "depth_range": r}
+        return item
+    if pin:
         item = {k: (v.pin_memory() if isinstance(v, torch.Tensor) and not v.is_pinned() else v)
                 for k, v in item.items()}
     if model is not None:
         item["batched"] = {k: item[k].unsqueeze(0) for k in INPUTS}
-        if pin:  # the CUDA graph's small inputs in one buffer (one copy a replay)
-            packed = pack_inputs(item["intrinsics"], item["extrinsics"], item["depth_range"])
-            if packed is not None:
-                item["packed"] = packed.pin_memory()
     return item

@@ -336,9 +336,10 @@ class TestBuildItemReads:
         part = build_item(paths, Ks, Es, (1.0, 2.0), read=lambda p: read.append(p.name) or read_image(p), only=(2, 0),
                           **kw)
         assert read == ["0.png", "2.png"] and part["images_read"] == (0, 2) and "images_read" not in full
-        assert part["images"].shape == full["images"].shape
-        for k in (0, 2):
-            assert torch.equal(part["images"][k], full["images"][k])
+        assert part["images"].shape == (2,) + full["images"].shape[1:]  # the two read, in order
+        assert part["images"].is_pinned() == pin
+        for j, k in enumerate((0, 2)):
+            assert torch.equal(part["images"][j], full["images"][k])
         for key in ("intrinsics", "extrinsics", "depth_range", "image_valid"):
             assert torch.equal(part[key], full[key])
         for bad in ((), (4,), (-1, 0)):

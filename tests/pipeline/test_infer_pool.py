@@ -13,6 +13,7 @@ import torch
 
 from _pipelinefixtures import fake_cuda_graphs
 
+from aramvs.data._items import item_image, item_views
 from aramvs.pipeline._infer_features import FeatureCache, FeatureSlots
 from aramvs.pipeline._infer_pool import FeaturePool
 
@@ -200,6 +201,33 @@ class TestPooledRunner:
         assert pool.slots.computed == 5 and pool.slots.reused == 7
         g.close()
 
+    def test_items_of_the_images_read_alone_give_the_whole_items_maps(self, fake_cuda):
+        """Items holding only the images their pass reads ([1, n, 3, H, W] with their
+        "images_read", as the reading threads stack them) run the same graphs and give the
+        same maps as the items with every image."""
+        from aramvs.pipeline._infer_graph import GraphedNetwork
+
+        runs = []
+        for lean in (False, True):
+            model = _Model()
+            pool = FeaturePool(model.extract_features, self.SCHEDULE, 1 << 20)
+            g = GraphedNetwork(model, "off", torch.device("cpu"), pool)
+            outs = [g(*_item(self.SCHEDULE[0]), step=0)["depth"].clone()]  # the first: every image
+            for step in (1, 2, 3):
+                images, K, E, r = _item(self.SCHEDULE[step])
+                read = None
+                if lean:
+                    read = pool.images_needed(step)
+                    images = images[:, list(read)].clone()
+                    assert images.shape[1] == len(read) < 3
+                outs.append(g(images, K, E, r, step=step, images_read=read)["depth"].clone())
+            runs.append((outs, model.extracted, g.replays, fake_cuda["captures"], len(g._shapes)))
+            g.close()
+        (whole, ex_w, rep_w, cap_w, shapes_w), (lean, ex_l, rep_l, cap_l, shapes_l) = runs
+        assert all(torch.equal(a, b) for a, b in zip(whole, lean))
+        assert ex_w == ex_l and rep_w == rep_l == 3 and shapes_w == shapes_l == 1
+        assert cap_l - cap_w == cap_w  # the lean run captured as many graphs (two)
+
     def test_another_size_runs_the_whole_network(self, fake_cuda):
         from aramvs.pipeline._infer_graph import GraphedNetwork
 
@@ -276,12 +304,21 @@ class TestPackedInputs:
         from aramvs.pipeline._infer_read import load_item
 
         model, _ = model_and_item
-        monkeypatch.setattr(torch.Tensor, "pin_memory", lambda self, *a: self)  # no page-locked memory here
+        pinned = []
+        # no page-locked memory here: a clone stands in for it
+        monkeypatch.setattr(torch.Tensor, "pin_memory", lambda self, *a: pinned.append(self.shape) or self.clone())
         ds = SceneDataset(scene, num_src=2, allow_fewer=True, load_gt=False, multiple=64)
         item = load_item(ds, 1, True, model)
         K, E, r, _ = unpack_inputs(item["packed"], item["intrinsics"].shape[0])
         assert torch.equal(K, item["batched"]["intrinsics"]) and torch.equal(E, item["batched"]["extrinsics"])
         assert torch.equal(r, item["batched"]["depth_range"])
+        # what goes to the device is pinned in two blocks: the images, and the packed buffer the
+        # batched small inputs are views of
+        assert sorted(pinned, key=len) == [item["packed"].shape, item["images"].shape]
+        p0, p1 = item["packed"].data_ptr(), item["packed"].data_ptr() + item["packed"].nbytes
+        assert all(p0 <= item["batched"][k].data_ptr() < p1 for k in ("intrinsics", "extrinsics", "depth_range"))
+        assert torch.equal(item["batched"]["images"][0], item["images"])
+        assert torch.equal(item["batched"]["intrinsics"][0], item["intrinsics"])
         assert "packed" not in load_item(ds, 1, False, model)  # the CPU: no graph runner
 
     def test_a_pooled_replay_copies_one_buffer(self, fake_cuda):
@@ -351,10 +388,10 @@ class TestImagesNeeded:
         for m in pool.maps:  # the slots not yet written hold whatever the allocator gave (NaNs too)
             m.nan_to_num_(0.0)
         images = _item(self.SCHEDULE[1])
-        lean = images[0].clone()
-        lean[0, 1] = float("nan")  # view 2: held by the pool, not read
-        g(lean, *images[1:], step=1, images_read=pool.images_needed(1))
-        assert all(not torch.isnan(m).any() for m in pool.maps)  # nothing unread reached the pool
+        assert pool.images_needed(1) == (0, 2)
+        lean = images[0][:, [0, 2]].clone()  # view 1: held by the pool, not read
+        g(lean, *images[1:], step=1, images_read=(0, 2))
+        assert all(not torch.isnan(m).any() for m in pool.maps)
         with pytest.raises(RuntimeError, match=r"reads images \[0, 2\], only \[0\] were read"):
             g(*_item(self.SCHEDULE[2]), step=2, images_read=(0,))
         g.close()
@@ -389,9 +426,13 @@ class TestImagesNeeded:
         paths = ds.image_paths(1)
         assert sorted(reads) == sorted([paths[0].name, paths[2].name])
         assert lean["images_read"] == (0, 2) and "images_read" not in full
-        for k in (0, 2):
-            assert torch.equal(lean["images"][k], full["images"][k])
-        assert not lean["images"][1].any()  # not read: zeros off page-locked memory
+        assert lean["images"].shape == (2,) + full["images"].shape[1:]  # only the two read
+        for j, k in enumerate((0, 2)):
+            assert torch.equal(lean["images"][j], full["images"][k])
+            assert torch.equal(item_image(lean["images"], lean["images_read"], k), full["images"][k])
+        with pytest.raises(ValueError, match=r"view 1 was not read \(only \[0, 2\]\)"):
+            item_image(lean["images"], lean["images_read"], 1)
+        assert item_views(lean) == item_views(full) == 3
         np.testing.assert_array_equal(lean["reference_image"], full["reference_image"])
         assert lean["camera_error"] == full["camera_error"]
         ds.image_reader = real
