@@ -30,6 +30,10 @@ def summary(path: str, label: str = "") -> str | None:
     if len(host) >= 3:
         queued = (f"; host queueing: first {host[0]:.2f} s, second {host[1]:.2f} s, "
                   f"median of the others {1000 * statistics.median(host[2:]):.1f} ms")
+    reads = [r["read_wait"] for r in recs if "read_wait" in r]
+    if len(reads) >= 2:
+        queued += (f"; waiting for reads: the first item {reads[0]:.2f} s, the second {reads[1]:.2f} s, "
+                   f"the others {sum(reads[2:]):.2f} s in all")
     idle = [r["idle_before"] for r in recs if "idle_before" in r]
     if len(idle) >= 3:
         queued += (f"; the device idle before the second view {1000 * idle[1]:.0f} ms, before the "

@@ -32,6 +32,14 @@ class TestInferLogSummary:
         assert summary(str(log)).endswith("; the device idle before the second view 120 ms, before the others "
                                           "5 ms in all")
 
+    def test_the_waits_for_reads(self, tmp_path):
+        log = tmp_path / "infer_log.jsonl"
+        waits = [0.61, 0.2, 0.01, 0.0, 0.03]
+        log.write_text("\n".join(json.dumps({"view": i, "seconds": 0.04, "size": [64, 64], "peak_mb": 10,
+                                              "read_wait": w}) for i, w in enumerate(waits)) + "\n")
+        assert summary(str(log)).endswith("; waiting for reads: the first item 0.61 s, the second 0.20 s, the others "
+                                          "0.04 s in all")
+
     def test_missing_or_empty_log(self, tmp_path, capsys):
         assert summary(str(tmp_path / "none.jsonl")) is None
         (tmp_path / "empty.jsonl").write_text("\n")

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from aramvs.data._items import item_views
 from aramvs.devices import move_module
 from aramvs.errors import ConfigError, ResourceError
 from aramvs.ops.startup import load_kernels_async, prime_libraries_async
@@ -218,7 +219,8 @@ def infer_scene(scene_dir: str | Path, model, out_dir: str | Path, config: Infer
         One record per view of this shard: view, status ("done" | "skipped"), seconds (the
         network's: on CUDA the device's time between events around it), host_seconds (the
         host's time queueing it: on CUDA the first view's eager pass, the second's capture),
-        peak_mb, size.
+        peak_mb, size; on CUDA idle_before (the device's idle time before the view), with
+        I/O threads read_wait (the loop's wait for the view's item).
     """
     t_start = time.perf_counter()
     device = torch.device(device)
@@ -298,7 +300,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
     pending: list[tuple] = []  # the views launched and not yet finished (at most ``lag``)
     finished = None  # the view finished last (its device events: the device's idle time)
 
-    def finish(i: int, item: dict, launched, computed) -> None:
+    def finish(i: int, item: dict, launched, computed, read_wait: float) -> None:
         """Wait for a launched view's maps, then hand its files to the writers."""
         nonlocal finished
         _, vid, srcs = ds.items[i]
@@ -321,6 +323,8 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
                "peak_mb": launched.peak_mb, "size": [W, H], "sources": list(srcs), "device": str(device)}
         if device.type == "cuda":
             rec["idle_before"] = round(idle, 5)
+        if threads:
+            rec["read_wait"] = round(read_wait, 5)
         if computed is not None:
             rec["features_computed"] = computed
         records[i] = rec
@@ -336,13 +340,15 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
         try:
             t_wait = time.perf_counter()
             for step, (i, item) in enumerate(reader):
-                clock["read_wait"] += time.perf_counter() - t_wait
+                read_wait = time.perf_counter() - t_wait
+                clock["read_wait"] += read_wait
                 vid = ds.items[i][1]
-                if pool is not None and not pool.reads_enough(step, item["images"].shape, item.get("images_read")):
+                n, H, W = item_views(item), *item["images"].shape[-2:]
+                if pool is not None and not pool.reads_enough(step, (n, *item["images"].shape[1:]),
+                                                              item.get("images_read")):
                     # read ahead by the pool's plan before the first view made it otherwise
                     # (FeaturePool.replanned): read again, whole
                     item = load_item(ds, i, pin, model)
-                n, _, H, W = item["images"].shape
                 try:
                     # once per shape; every view while the feature cache may have grown
                     guard.check(vid, H, W, n, again=features is not None)
@@ -358,7 +364,7 @@ def _run_scene(scene_dir, model, out_dir, config: InferConfig, device: torch.dev
                                        graphed=graphed)
                 if features is not None:
                     computed = features.computed - computed
-                pending.append((i, item, launched, computed))
+                pending.append((i, item, launched, computed, read_wait))
                 while len(pending) > lag:
                     finish(*pending.pop(0))
                 t_wait = time.perf_counter()

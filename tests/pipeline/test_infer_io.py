@@ -414,6 +414,12 @@ class TestInferIOThreads:
         assert t["network"] == pytest.approx(sum(r["seconds"] for r in recs))
         assert t["network_device"] == pytest.approx(sum(r["seconds"] for r in recs))
         assert t["device_wait"] == 0.0 and t["device_idle"] == 0.0
+        # each view's wait for its item, logged with I/O threads: together the loop's
+        waits = [r.get("read_wait") for r in recs]
+        if threads:
+            assert sum(waits) == pytest.approx(t["read_wait"], abs=1e-4) and min(waits) >= 0
+        else:
+            assert waits == [None] * len(recs)
         # six views of 0.2 s writing each: in the calling thread, or queued behind two writers
         waited = t["write_wait"] + t["drain"]
         assert waited >= (1.15 if threads == 0 else 0.2)
