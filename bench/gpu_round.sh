@@ -106,8 +106,9 @@
 # "timeline", bench/startup_timeline.py over the command (every thread's start-up steps on one clock,
 # twice); "tprof", torch.profiler over the first view (bench/startup_profile.py --torch-profile, the
 # libraries primed on a thread). Then with E2E=1 `aramvs infer` Warp bf16 1280 end to end, this tree ("t") against the trees
-# of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating; the files of
-# o1 and q1 against t1.
+# of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating, and (thirty-eighth
+# session) "p", this tree with WPROCS (12) writer processes; the files of o1 and q1 against t1, and the
+# first run's infer_log.jsonl of each kind in $OUT.
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 17}
@@ -551,8 +552,13 @@ elif [ "$PART" = 17 ]; then
       pp=$PYTHONPATH
       [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old
       [ "${run#q}" != "$run" ] && pp=/tmp/site:/tmp/old2
+      procs=0
+      [ "${run#p}" != "$run" ] && procs=${WPROCS:-12}  # "p": this tree with writer processes
       PYTHONPATH=$pp e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
-        "${INFER[@]}" --write-processes 0
+        "${INFER[@]}" --write-processes "$procs"
+      case $run in  # each tree's first run's log (every view's times) comes back
+        t1|o1|q1|p1) cp "$root/$run/infer_log.jsonl" "$out/infer_log_$run.jsonl" 2>/dev/null ;;
+      esac
     done
     [ -d "$root/o1" ] && [ -d "$root/t1" ] && agreement "$root/o1" "$root/t1"
     [ -d "$root/q1" ] && [ -d "$root/t1" ] && agreement "$root/q1" "$root/t1"
