@@ -16,7 +16,8 @@ import importlib
 
 _EXPORTS = {
     "Scene": "aramvs.data.scene", "View": "aramvs.data.scene",
-    "SceneDataset": "aramvs.data.datasets", "DTUTrainDataset": "aramvs.data.dtu",
+    "SceneDataset": "aramvs.data.datasets", "item_image": "aramvs.data.datasets", "item_views": "aramvs.data.datasets",
+    "DTUTrainDataset": "aramvs.data.dtu",
     "BlendedMVSDataset": "aramvs.data.blendedmvs",
     "import_colmap": "aramvs.data.importers.colmap", "import_middlebury": "aramvs.data.importers.middlebury",
     "Camera": "aramvs.data.cams", "read_cam": "aramvs.data.cams", "write_cam": "aramvs.data.cams",

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from aramvs.data._items import SourceSampling, build_item
+from aramvs.data._items import SourceSampling, build_item, item_image, item_views
 from aramvs.data.blendedmvs import BlendedMVSDataset
 from aramvs.data.cams import DEFAULT_NUM_PLANES
 from aramvs.data.dtu import DTUTrainDataset
@@ -34,7 +34,7 @@ from aramvs.data.images import ImagePlan, plan_image, read_depth, read_mask
 from aramvs.data.scene import Scene
 from aramvs.errors import ConfigError, SceneFormatError
 
-__all__ = ["SceneDataset", "DTUTrainDataset", "BlendedMVSDataset", "SourceSampling"]
+__all__ = ["SceneDataset", "DTUTrainDataset", "BlendedMVSDataset", "SourceSampling", "item_image", "item_views"]
 
 
 class SceneDataset(Dataset):

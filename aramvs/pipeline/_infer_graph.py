@@ -29,7 +29,7 @@ from contextlib import nullcontext
 
 import torch
 
-from aramvs.data._items import item_image
+from aramvs.data.datasets import item_image
 from aramvs.pipeline._infer_pool import FeaturePool
 
 #: the network's inputs, in its argument order (the dataset item's keys)
@@ -118,7 +118,7 @@ class GraphedNetwork:
 
     def _image(self, images: torch.Tensor, pos: int) -> torch.Tensor:
         """View ``pos``'s image [1, 3, H, W] of the call's ``images`` [1, n, 3, H, W] (n: the
-        images read, :func:`aramvs.data._items.item_image`)."""
+        images read, :func:`aramvs.data.datasets.item_image`)."""
         return item_image(images, self._read, pos)
 
     def _check_read(self, new: list[tuple[int, int]]) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 def reference_image(item: dict, plan) -> np.ndarray:
     """The item's reference image inside the padding as uint8 [h, w, 3], as ``images/`` gets
     it (:func:`aramvs.viz.to_uint8_image` of the network's input)."""
-    from aramvs.data._items import item_image
+    from aramvs.data.datasets import item_image
     from aramvs.viz import to_uint8_image
 
     ys, xs = plan.valid_window

@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from aramvs.errors import ConfigError
-from aramvs.data._items import item_views
+from aramvs.data.datasets import item_views
 from aramvs.pipeline._infer_graph import INPUTS, pack_inputs, unpack_inputs
 from aramvs.pipeline._infer_io import ImageCache, Prefetcher
 from aramvs.pipeline._infer_launch import camera_error

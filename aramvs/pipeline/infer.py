@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from aramvs.data._items import item_views
+from aramvs.data.datasets import item_views
 from aramvs.devices import move_module
 from aramvs.errors import ConfigError, ResourceError
 from aramvs.ops.startup import load_kernels_async, prime_libraries_async

@@ -13,7 +13,7 @@ import torch
 
 from _pipelinefixtures import fake_cuda_graphs
 
-from aramvs.data._items import item_image, item_views
+from aramvs.data.datasets import item_image, item_views
 from aramvs.pipeline._infer_features import FeatureCache, FeatureSlots
 from aramvs.pipeline._infer_pool import FeaturePool
 
