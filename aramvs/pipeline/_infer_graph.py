@@ -114,7 +114,8 @@ class GraphedNetwork:
             maps = first if pos == 0 and first is not None else pool.extract(self._image(images, pos))
             pool.store(maps, torch.full((1,), s, dtype=torch.long, device=self.device))
         idx = torch.tensor(slots, dtype=torch.long).pin_memory().to(self.device, non_blocking=True)
-        return self._network(self._image(images, 0)[:, None], inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
+        ref = self._image(images, 0)[:, None]
+        return self._network(ref, inputs["intrinsics"], inputs["extrinsics"], inputs["depth_range"], idx)
 
     def _image(self, images: torch.Tensor, pos: int) -> torch.Tensor:
         """View ``pos``'s image [1, 3, H, W] of the call's ``images`` [1, n, 3, H, W] (n: the

@@ -90,7 +90,9 @@ def load_item(ds, index: int, pin: bool, model=None, needed=None) -> dict:
         item["camera_error"] = camera_error(model, item)
         item["reference_image"] = reference_image(item, ds.plan(index))
     # the CUDA graph's small inputs in one buffer (one copy a replay)
-    packed = pack_inputs(item["intrinsics"], item["extrinsics"], item["depth_range"]) if pin and model else None
+    packed = None
+    if pin and model is not None:
+        packed = pack_inputs(item["intrinsics"], item["extrinsics"], item["depth_range"])
     if packed is not None:
         packed = packed.pin_memory()
         images = item["images"]  # pinned already where the dataset stacks them so (ds.pin_images)
