@@ -11,6 +11,11 @@ Every item is a dict (see the project brief):
 * ``"image_valid"`` bool [H, W]: pixels that come from the image, not padding;
 * ``"view_id"`` int (the reference) and ``"scene"`` str.
 
+An item read with only some of its images (``SceneDataset.item(index, only=...)``, for
+inference whose feature pool holds the other views' maps) holds ``"images"`` [n, 3, H, W],
+those images in the order of its ``"images_read"`` positions; :func:`item_image` gives a view's
+image of any item and :func:`item_views` its number of views (V+1).
+
 :class:`SceneDataset` serves MVSNet-layout scenes (test time, or training on converted
 data); :class:`~aramvs.data.dtu.DTUTrainDataset` and
 :class:`~aramvs.data.blendedmvs.BlendedMVSDataset` read the two standard training sets in
