@@ -24,21 +24,21 @@ class TestInferLogSummary:
                                               "peak_mb": 10}) for i, h in enumerate(host)) + "\n")
         assert summary(str(log)).endswith("; host queueing: first 1.20 s, second 0.40 s, median of the others 2.0 ms")
 
-    def test_device_idle_before_the_views(self, tmp_path):
+    @staticmethod
+    def _log(tmp_path, key: str, values) -> str:
+        """A log of small views, each with ``key`` set to the next of ``values``."""
         log = tmp_path / "infer_log.jsonl"
-        idle = [0.0, 0.12, 0.002, 0.0, 0.003]
-        log.write_text("\n".join(json.dumps({"view": i, "seconds": 0.04, "size": [64, 64], "peak_mb": 10,
-                                              "idle_before": d}) for i, d in enumerate(idle)) + "\n")
-        assert summary(str(log)).endswith("; the device idle before the second view 120 ms, before the others "
-                                          "5 ms in all")
+        log.write_text("\n".join(json.dumps({"view": i, "seconds": 0.04, "size": [64, 64], "peak_mb": 10, key: v})
+                                 for i, v in enumerate(values)) + "\n")
+        return str(log)
+
+    def test_device_idle_before_the_views(self, tmp_path):
+        line = summary(self._log(tmp_path, "idle_before", [0.0, 0.12, 0.002, 0.0, 0.003]))
+        assert line.endswith("; the device idle before the second view 120 ms, before the others 5 ms in all")
 
     def test_the_waits_for_reads(self, tmp_path):
-        log = tmp_path / "infer_log.jsonl"
-        waits = [0.61, 0.2, 0.01, 0.0, 0.03]
-        log.write_text("\n".join(json.dumps({"view": i, "seconds": 0.04, "size": [64, 64], "peak_mb": 10,
-                                              "read_wait": w}) for i, w in enumerate(waits)) + "\n")
-        assert summary(str(log)).endswith("; waiting for reads: the first item 0.61 s, the second 0.20 s, the others "
-                                          "0.04 s in all")
+        line = summary(self._log(tmp_path, "read_wait", [0.61, 0.2, 0.01, 0.0, 0.03]))
+        assert line.endswith("; waiting for reads: the first item 0.61 s, the second 0.20 s, the others 0.04 s in all")
 
     def test_missing_or_empty_log(self, tmp_path, capsys):
         assert summary(str(tmp_path / "none.jsonl")) is None
