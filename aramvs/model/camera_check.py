@@ -51,13 +51,18 @@ def _problems(intrinsics, extrinsics, depth_range, host: bool) -> tuple[np.ndarr
     """The problems as host arrays (:func:`camera_problems_torch`), or None where there are
     none: with numpy on the host tensors' arrays (``host``), else with torch on their device."""
     if host:
-        bad, bad_range = camera_problems_numpy(intrinsics.detach().numpy(), extrinsics.detach().numpy(),
-                                               depth_range.detach().numpy())
+        bad, bad_range = camera_problems_numpy(_array(intrinsics), _array(extrinsics), _array(depth_range))
         return (bad, bad_range) if bad.any() or bad_range.any() else None
     bad_t, bad_range_t = camera_problems_torch(intrinsics, extrinsics, depth_range)
     if not bool(bad_t.any() | bad_range_t.any()):  # the one read-back of a good batch
         return None
     return bad_t.cpu().numpy(), bad_range_t.cpu().numpy()
+
+
+def _array(t: torch.Tensor) -> np.ndarray:
+    """A host tensor's values as a numpy array (bfloat16, which numpy lacks, through float64)."""
+    t = t.detach()
+    return (t.double() if t.dtype == torch.bfloat16 else t).numpy()
 
 
 def camera_problems_torch(intrinsics: torch.Tensor, extrinsics: torch.Tensor,

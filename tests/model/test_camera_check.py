@@ -99,6 +99,11 @@ class TestCheckCameraValues:
     def test_float32_and_float64(self):
         K, E, r = random_cameras(1, 3, 64, 64, seed=3)
         check_camera_values(K.double(), E.double(), r.double())
+        check_camera_values(K.bfloat16(), E.half(), r.bfloat16())  # dtypes numpy lacks or keeps small
+        bad = E.clone()
+        bad[0, 2, :3, :3] = 0.0
+        with pytest.raises(ValueError, match="view 2 has a singular rotation"):
+            check_camera_values(K.bfloat16(), bad.bfloat16(), r.bfloat16())
         k = K.clone()
         k[0, 1] = float("nan")
         with pytest.raises(ValueError, match="view 1 contains NaN"):
