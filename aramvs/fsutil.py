@@ -1,4 +1,5 @@
-"""File-system helpers: atomic writes and paths that cannot leave an output folder."""
+"""File-system helpers: atomic writes, paths that cannot leave an output folder, and reads in
+few system calls."""
 from __future__ import annotations
 
 import contextlib
@@ -63,3 +64,60 @@ def safe_child(root: str | Path, name: str, *, source: str | Path | None = None)
     if not full.is_relative_to(root.resolve()):
         raise SceneFormatError(source, f"file name {name!r} resolves outside {root}")
     return root / p
+
+
+#: bytes of a file's start and end that :func:`read_ends` reads
+ENDS = 1 << 16
+
+
+def read_file(path: str | Path) -> bytes:
+    """A file's bytes in four system calls for a regular file (open, its size, one read,
+    close) where ``Path.read_bytes`` makes six or more. Each call gives up the interpreter
+    lock and waits to get it back: beside a thread running Python, up to a switch interval
+    (5 ms) each (bench/beside_busy.py). A file that is shorter or longer than its size said
+    is read to its end.
+
+    Raises:
+        OSError: as ``open`` and ``read`` (missing file, a folder, no permission).
+    """
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
+    try:
+        size = os.fstat(fd).st_size
+        data = os.read(fd, size + 1)  # the whole of a regular file; one byte more sees it grown
+        if len(data) == size:
+            return data
+        chunks = [data]
+        while True:
+            more = os.read(fd, max(size, 1 << 16))
+            if not more:
+                return b"".join(chunks)
+            chunks.append(more)
+    finally:
+        os.close(fd)
+
+
+def read_ends(path: str | Path, n: int = ENDS) -> tuple[bytes, bytes, int]:
+    """A file's first and last ``n`` bytes (one block where the file is no longer) and its
+    size, in five system calls or fewer (open, size, two positioned reads, close).
+
+    Raises:
+        OSError: as ``open`` and ``read``.
+    """
+    if not hasattr(os, "pread"):  # Windows: a file object
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            total = f.tell()
+            f.seek(0)
+            head = f.read(n)
+            f.seek(max(total - n, 0))
+            return head, f.read(), total
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        total = os.fstat(fd).st_size
+        head = os.pread(fd, n, 0)
+        if total <= n and len(head) == total:
+            return head, head, total
+        tail = os.pread(fd, n, max(total - n, 0))
+        return head, tail, total
+    finally:
+        os.close(fd)

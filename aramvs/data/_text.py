@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 
 from aramvs.errors import SceneFormatError
+from aramvs.fsutil import read_file
 
 _FLOAT = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
 _NONFINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
@@ -34,7 +35,7 @@ def decode_text(data: bytes, path: Path, what: str) -> str:
 def read_text(path: str | Path, what: str) -> str:
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_file(path)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read {what}: {e.strerror or e}") from None
     return decode_text(data, path, what)

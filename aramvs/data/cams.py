@@ -39,7 +39,7 @@ import numpy as np
 
 from aramvs.data._text import decode_text, to_float, token_lines
 from aramvs.errors import SceneFormatError
-from aramvs.fsutil import write_text_atomic
+from aramvs.fsutil import read_file, write_text_atomic
 
 DEFAULT_NUM_PLANES = 192
 MAX_PLANES = 100_000  # a sanity bound on the plane count of a cam file (MVSNet uses <= 512)
@@ -183,7 +183,7 @@ def read_cam(path: str | Path, **kw) -> Camera:
     """Read a camera file (keywords as :func:`parse_cam`); errors name the file and line."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_file(path)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read camera file: {e.strerror or e}") from None
     return parse_cam(decode_text(data, path, "camera file"), path, **kw)

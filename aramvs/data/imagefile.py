@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from aramvs.errors import SceneFormatError
+from aramvs.fsutil import read_ends, read_file
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
@@ -134,19 +135,12 @@ def image_size(path: str | Path) -> tuple[int, int]:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            f.seek(0, 2)
-            total = f.tell()
-            f.seek(0)
-            head = f.read(_HEAD)
-            f.seek(max(total - _HEAD, 0))
-            tail = f.read()
-            try:
-                return _size(head, tail, total, path)
-            except _NeedMore:
-                f.seek(0)
-                data = f.read()
-                return _size(data, data, len(data), path)
+        head, tail, total = read_ends(path, _HEAD)  # five system calls (each gives up the lock)
+        try:
+            return _size(head, tail, total, path)
+        except _NeedMore:
+            data = read_file(path)
+            return _size(data, data, len(data), path)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read image: {e.strerror or e}") from None
 
