@@ -148,10 +148,12 @@ def image_size(path: str | Path) -> tuple[int, int]:
 def image_sizes(paths, threads: int = SIZE_THREADS) -> list[tuple[int, int]]:
     """``(H, W)`` of each file of ``paths`` (:func:`image_size`), read on up to ``threads`` threads.
 
-    Each file's open and reads wait on the storage. On the GPU machines' file system the 98
-    files of dtu_scan24 (images and masks) took 0.6-0.9 s one after the other
-    (bench/RESULTS.md); side by side they overlap. The sizes come back in the order of
-    ``paths``.
+    Each file's open and reads wait on the storage, and each gives up the interpreter lock and
+    waits to get it back. On the GPU machines the 98 files of dtu_scan24 (images and masks)
+    took 0.6-0.9 s one after the other, beside Warp's import (bench/RESULTS.md, thirtieth
+    session). Beside a thread running Python on the 2-core CPU: 1.27 s on one thread, 0.27 s on
+    eight, 0.33 on sixteen (3.4 and 9.3 ms alone; bench/RESULTS.md, thirty-eighth session). The
+    sizes come back in the order of ``paths``.
 
     Raises:
         SceneFormatError: of the first file in ``paths``' order that fails.
