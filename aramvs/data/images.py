@@ -16,6 +16,7 @@ import numpy as np
 from aramvs.data.imagefile import IMAGE_SUFFIXES, image_size, image_size_from_bytes
 from aramvs.data.pfm import read_pfm
 from aramvs.errors import ConfigError, SceneFormatError
+from aramvs.fsutil import read_file
 from aramvs.geometry import crop_intrinsics, resize_intrinsics
 
 __all__ = ["read_image", "read_mask", "read_depth", "image_size", "ImagePlan", "plan_image"]
@@ -23,7 +24,7 @@ __all__ = ["read_image", "read_mask", "read_depth", "image_size", "ImagePlan", "
 
 def _read_bytes(path: Path, what: str) -> bytes:
     try:
-        return path.read_bytes()
+        return read_file(path)  # four system calls (each gives up the interpreter lock)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read {what}: {e.strerror or e}") from None
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from aramvs.data._text import decode_text, leading_count, to_float, to_int, token_lines
 from aramvs.errors import SceneFormatError
-from aramvs.fsutil import write_text_atomic
+from aramvs.fsutil import read_file, write_text_atomic
 
 Pairs = dict[int, list[tuple[int, float]]]
 
@@ -79,7 +79,7 @@ def read_pairs_lines(path: str | Path) -> tuple[Pairs, dict[int, tuple[int, int]
     """Read a pair file, also returning each reference's lines (see parse_pairs_lines)."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_file(path)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read pair file: {e.strerror or e}") from None
     return parse_pairs_lines(decode_text(data, path, "pair file"), path)

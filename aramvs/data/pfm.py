@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from aramvs.errors import SceneFormatError
-from aramvs.fsutil import write_bytes_atomic
+from aramvs.fsutil import read_file, write_bytes_atomic
 
 _HEADER = re.compile(rb"(\d{1,9})\s+(\d{1,9})\s*")
 _SCALE = re.compile(rb"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,4})?")
@@ -78,7 +78,7 @@ def read_pfm(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_file(path)
     except OSError as e:
         raise SceneFormatError(path, f"cannot read PFM: {e.strerror or e}") from None
     return parse_pfm(data, path)
