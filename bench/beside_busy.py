@@ -4,7 +4,9 @@ Each torch call, file operation or large numpy operation gives up the interprete
 waits to get it back. Beside a thread that runs Python without pause, that wait is up to a
 switch interval (5 ms) each time. On the GPU machines such threads are Warp's import, the
 scene's opening and the first view's pass. This script times each step in the main thread,
-alone and then beside ``--busy`` threads that spin in Python (median of ``--reps``). The
+alone and then beside ``--busy`` threads that spin in Python (median and worst of ``--reps``:
+whether a wait happens depends on where the operating system runs the threads, so a median can
+be that of calls that did not wait). The
 steps are: the camera check with torch and with numpy, a cached item's read (``load_item``),
 the scene's opening (``open_scene``), its image headers and its camera files.
 ``--beside-warp`` instead times the scene's opening once while Warp is imported and
@@ -35,7 +37,6 @@ def _steps(scene: Path) -> dict:
     from aramvs.pipeline._infer_read import load_item, open_scene
     from aramvs.pipeline.infer import InferConfig
 
-    torch.set_num_threads(1)
     model = ARAIMVSNet()
     out = Path("/tmp/beside_busy_unused")
     cfg = InferConfig(num_src=6, max_size=1280)
@@ -60,16 +61,16 @@ def _steps(scene: Path) -> dict:
     }
 
 
-def _median_ms(fn, reps: int) -> float:
+def _median_max_ms(fn, reps: int) -> tuple[float, float]:
     ts = []
     for _ in range(reps):
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return 1000 * statistics.median(ts)
+    return 1000 * statistics.median(ts), 1000 * max(ts)
 
 
-def _beside(fn, reps: int, busy: int) -> float:
+def _beside(fn, reps: int, busy: int) -> tuple[float, float]:
     stop = threading.Event()
 
     def spin():
@@ -81,7 +82,7 @@ def _beside(fn, reps: int, busy: int) -> float:
     for t in threads:
         t.start()
     try:
-        return _median_ms(fn, reps)
+        return _median_max_ms(fn, reps)
     finally:
         stop.set()
         for t in threads:
@@ -146,13 +147,13 @@ def main(argv=None) -> int:
             print(f"| {what} | {scene_s} | {whole} |")
         return 0
     steps = _steps(Path(args.scene))
-    print(f"| step (median of {args.reps}) | alone ms | beside {args.busy} busy thread(s) ms |")
-    print("|---|---|---|")
+    print(f"| step (of {args.reps}) | alone ms, median | max | beside {args.busy} busy thread(s) ms, median | max |")
+    print("|---|---|---|---|---|")
     for name, fn in steps.items():
         fn()
-        alone = _median_ms(fn, args.reps)
+        alone = _median_max_ms(fn, args.reps)
         beside = _beside(fn, args.reps, args.busy)
-        print(f"| {name} | {alone:.2f} | {beside:.2f} |")
+        print(f"| {name} | {alone[0]:.2f} | {alone[1]:.2f} | {beside[0]:.2f} | {beside[1]:.2f} |")
     return 0
 
 
