@@ -116,7 +116,9 @@ class TestTrainLoop:
         args = ["--data", str(scene), "--max-steps", "8", "--ckpt-every", "100", *TINY]
         assert cli(["train", "--out", str(tmp_path / "a"), *args]) == 0
         b = tmp_path / "b"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # the interrupted part runs with this process's thread count, as run "a" and the
+        # resumption do here (another count sums in another order: not the same weights)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS=str(torch.get_num_threads()))
         p = subprocess.Popen([sys.executable, "-m", "aramvs.cli.main", "train", "--out", str(b), *args],
                              cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         _wait_for_steps(p, b / "train_log.jsonl")
