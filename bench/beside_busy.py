@@ -53,7 +53,7 @@ def _steps(scene: Path) -> dict:
 
     return {
         "camera check, torch (~50 calls)": torch_check,
-        "camera check, numpy (3 calls)": lambda: check_camera_values(K, E, r),
+        "camera check, numpy (6 calls)": lambda: check_camera_values(K, E, r),
         "a cached item (load_item)": lambda: load_item(ds, 0, False, model),
         "the scene opened (open_scene)": lambda: open_scene(scene, out, cfg),
         f"its {len(images)} image and mask headers (image_sizes)": lambda: image_sizes(images),

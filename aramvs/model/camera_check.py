@@ -4,8 +4,8 @@
 are checked with torch (one flag read back: the input boundary of the network's forward).
 Host tensors are checked with numpy on their arrays. Each torch call lets go of the
 interpreter lock and waits to get it back. numpy keeps the lock for arrays this small. So the
-host check takes three calls into torch instead of about fifty. Inference's reading threads
-check every view so. Beside a thread that holds the lock, each torch call can wait up to a switch
+host check takes six calls into torch (a detach and a numpy view of each tensor) instead of
+about fifty. Inference's reading threads check every view so. Beside a thread that holds the lock, each torch call can wait up to a switch
 interval (5 ms). On the 2-core CPU the torch check took 0.11 ms alone. Beside one busy thread
 its median was 347-378 ms in 4 of 9 processes, and 0.1-0.3 ms in the others, whose worst
 calls took up to 440 ms. The numpy check took 0.03-0.05 ms in every process, its worst under

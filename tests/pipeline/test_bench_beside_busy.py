@@ -31,7 +31,7 @@ class TestBesideBusy:
         assert printed.startswith("device: ") and ("| step (of 2) | alone ms, median | max | beside 1 busy thread(s) ms, "
                                                    "median | max |") in printed
         rows = _rows(printed)
-        assert {"camera check, torch (~50 calls)", "camera check, numpy (3 calls)", "a cached item (load_item)",
+        assert {"camera check, torch (~50 calls)", "camera check, numpy (6 calls)", "a cached item (load_item)",
                 "the scene opened (open_scene)"} <= set(rows)
         assert any(k.endswith("image and mask headers (image_sizes)") for k in rows)
         assert any(k.endswith("camera files (read_cam)") for k in rows)
