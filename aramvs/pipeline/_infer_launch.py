@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
+from aramvs.data.datasets import item_views
 from aramvs.errors import ResourceError, SceneFormatError
 from aramvs.ops.cost_volume import cached_texture_bytes
 from aramvs.pipeline._infer_graph import INPUTS
@@ -144,7 +145,7 @@ def launch_view(model, item: dict, device: torch.device, amp: str, vid: int, *, 
                     extra["features"] = features.features(step, batch["images"][0])
                 res = model(batch["images"], batch["intrinsics"], batch["extrinsics"], batch["depth_range"], **extra)
     except torch.cuda.OutOfMemoryError:
-        n, (H, W) = item["intrinsics"].shape[0], item["images"].shape[-2:]
+        n, (H, W) = item_views(item), item["images"].shape[-2:]
         raise ResourceError(f"view {vid}: out of GPU memory at {W}x{H} with {n} views and planes "
                             f"{model.config.num_planes}; lower --max-size, --num-src or --planes") from None
     conf = res["confidence"] if confidence == "final" else res["confidence_per_stage"][:, 0]
