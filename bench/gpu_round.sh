@@ -109,9 +109,19 @@
 # of OVERLAY ("o") and OVERLAY2 ("q") (bench/make_overlay.sh), writer threads, alternating, and (thirty-eighth
 # session) "p", this tree with WPROCS (12) writer processes; the files of o1 and q1 against t1, and the
 # first run's infer_log.jsonl of each kind in $OUT.
+# PART=18 TARGETS=ops|e2e bash bench/gpu_round.sh [SCENE]   (thirty-ninth session): issue 12's targets on one
+# card, this tree, two calls on one warm machine. TARGETS=ops: CUDA parity; ADIA and depth regression and the
+# cost volume (bf16, channels-last) at every DTU and training case, both backends, forward and backward;
+# bench_pipeline bf16 (the DTU-setting network and the training step, both backends); the Tanks setting.
+# TARGETS=e2e (SCENE: a carried copy of dtu_scan24): `aramvs infer` Warp bf16 1280 end to end three times
+# after an untimed compile run; both float32 paths with TF32 off and their agreement (and Warp bf16's
+# against the float32 torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the
+# first compiles the fusion kernels) and on the host's CPU once. Each call ends with
+# `python -m bench.issue_targets $OUT` (every target: required, measured, met), which reads the files of
+# both calls when $OUT holds them (copy the first call's files there).
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
-NAME=round${PART:?PART=1 to 11 or 13 to 17}
+NAME=round${PART:?PART=1 to 11 or 13 to 18}
 source bench/gpu_common.sh
 small() {  # small TAG PYTHONPATH: ADIA and depth regression, both backends; their backward rows to the summary
   PYTHONPATH=$2 step 90 "small ops $1" python3 -m aramvs.bench.ops --device cuda \
@@ -563,6 +573,54 @@ elif [ "$PART" = 17 ]; then
     [ -d "$root/o1" ] && [ -d "$root/t1" ] && agreement "$root/o1" "$root/t1"
     [ -d "$root/q1" ] && [ -d "$root/t1" ] && agreement "$root/q1" "$root/t1"
   fi
+elif [ "$PART" = 18 ]; then
+  { echo "cores $(nproc), $(python3 --version 2>&1), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?')"; } | tee -a "$sum"
+  case ${TARGETS:?PART=18 needs TARGETS=ops or TARGETS=e2e} in
+  ops)
+    step 150 "cuda parity" python3 bench/check_cuda.py --cases 2
+    grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
+    step 120 "small ops" python3 -m aramvs.bench.ops --device cuda --ops adia_hypotheses,depth_regression \
+      --cases dtu,train --reps 50 --json "$out/targets_small_ops.json"
+    step 150 "cv bf16-cl" python3 -m aramvs.bench.ops --device cuda --ops cost_volume --cases dtu,train \
+      --dtype bfloat16 --channels-last --reps 20 --json "$out/targets_cv.json"
+    step 240 "pipeline bf16" python3 -m bench.bench_pipeline --device cuda --amp bf16 --train-batch 4 --reps 10 \
+      --json "$out/targets_pipeline.json"
+    step 120 "tanks setting" python3 -m bench.bench_pipeline --device cuda --amp bf16 --train '' --backends warp \
+      --infer 1920x1024:11 --infer-planes 16,128,32,16 --reps 5 --json "$out/targets_tanks.json" ;;
+  e2e)
+    scene=${1:?TARGETS=e2e needs the scene}
+    root=$(mktemp -d /tmp/e2e.XXXXXX)
+    step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
+    : > "$out/targets_e2e.txt"
+    for run in e1 e2 e3; do
+      e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}"
+      echo "run $run: $(sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^end to end' | tail -1)" >> "$out/targets_e2e.txt"
+    done
+    cp "$root/e1/infer_log.jsonl" "$out/targets_infer_log_e1.jsonl" 2>/dev/null
+    notf32=(python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+sys.argv = ['aramvs'] + sys.argv[1:]
+runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
+    for b in torch warp; do
+      step 150 "float32 $b" "${notf32[@]}" infer "$scene" --out "$root/f32_$b" --backend $b --amp off --num-src 6 \
+        --planes dtu_test --max-size 1280 --no-progress
+    done
+    python3 -m bench.compare_depths "$root/f32_torch" "$root/f32_warp" --json "$out/targets_agree_f32.json" >> "$sum" 2>&1
+    python3 -m bench.compare_depths "$root/f32_torch" "$root/e1" --json "$out/targets_agree_bf16.json" >> "$sum" 2>&1
+    step 120 "infer 1600" python3 -m aramvs.cli.main infer "$scene" --out "$root/b1600" \
+      "${INFER[@]/#1280/1600}"
+    : > "$out/targets_fuse.txt"
+    for k in 1 2 cpu; do
+      dev=cuda; [ "$k" = cpu ] && dev=cpu
+      step $([ "$k" = cpu ] && echo 150 || echo 120) "fuse $k" python3 -m aramvs.cli.main fuse --depth "$root/b1600" --out "$root/fused_$k.ply" \
+        --backend warp --device $dev --no-progress --overwrite
+      echo "run $k: $(sed -n "/^=== fuse $k:/,\$p" "$log" | grep -E '^(fusion of|wrote)' | tr '\n' ' ')" \
+        >> "$out/targets_fuse.txt"
+    done ;;
+  *) echo "TARGETS=$TARGETS: expected ops or e2e" | tee -a "$sum"; exit 2 ;;
+  esac
+  python3 -m bench.issue_targets "$out" --json "$out/targets_record.json" >> "$sum" 2>&1
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
