@@ -77,8 +77,10 @@ def network_verdicts(pipe: dict | None, t: Targets) -> list[Verdict]:
     """The DTU-setting network (warm, synchronised, features included) and the training step."""
     names = ("network at the DTU setting", "network peak memory", "network against torch (same AMP, layout)",
              "training step against torch (bf16, B = 4)")
+    reqs = (f"<= {t.network_ms:g} ms", f"<= {t.network_peak_mib:g} MiB", f">= {t.network_vs_torch:g}x",
+            f">= {t.train_vs_torch:g}x")
     if pipe is None:
-        return [Verdict(n, "", "", None) for n in names]
+        return [Verdict(n, r, "", None) for n, r in zip(names, reqs)]
     rows = pipe["rows"]
     inf = _pairs([r for r in rows if r["what"].startswith("infer 1280x960")],
                  lambda r: (r["what"], r["amp"], r["channels_last"]))
@@ -94,7 +96,7 @@ def network_verdicts(pipe: dict | None, t: Targets) -> list[Verdict]:
                 Verdict(names[2], f">= {t.network_vs_torch:g}x", f"{tr['ms'] / w['ms']:.2f}x ({tr['ms']:.1f} ms torch)",
                         tr["ms"] / w["ms"] >= t.network_vs_torch)]
     else:
-        out += [Verdict(n, "", "no inference row of both backends", None) for n in names[:3]]
+        out += [Verdict(n, r, "no inference row of both backends", None) for n, r in zip(names[:3], reqs)]
     trn = _pairs([r for r in rows if r["what"].startswith("train step") and r["amp"] == "bf16"],
                  lambda r: (r["what"], r["channels_last"]))
     both = [(k, v) for k, v in trn.items() if "warp" in v and "torch" in v]

@@ -114,7 +114,7 @@ class TestIssueTargets:
         v = _verdicts(collect(tmp_path))
         assert v["`aramvs infer` end to end, 49 views of dtu_scan24 at 1280x960"] is True
         assert v["network at the DTU setting"] is None and v["fusion of the 1600x1216 depth maps on the GPU"] is None
-        assert "not measured" in printed and "1 of " in printed
+        assert "not measured" in printed and "1 of 11 targets met" in printed
 
     def test_cpu_target(self, tmp_path):
         cpu = tmp_path / "cpu.json"
