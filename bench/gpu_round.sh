@@ -114,11 +114,12 @@
 # cost volume (bf16, channels-last) at every DTU and training case, both backends, forward and backward;
 # bench_pipeline bf16 (the DTU-setting network and the training step, both backends); the Tanks setting.
 # TARGETS=e2e (SCENE: a carried copy of dtu_scan24): `aramvs infer` Warp bf16 1280 end to end three times
-# after an untimed compile run; both float32 paths with TF32 off and their agreement (and Warp bf16's
-# against the float32 torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the
-# first compiles the fusion kernels) and on the host's CPU once. Each call ends with
-# `python -m bench.issue_targets $OUT` (every target: required, measured, met), which reads the files of
-# both calls when $OUT holds them (copy the first call's files there).
+# after an untimed compile run (with OVERLAY=DIR, bench/make_overlay.sh, that tree's runs "o" alternate
+# with them); both float32 paths with TF32 off and their agreement (and Warp bf16's against the float32
+# torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the first compiles the
+# fusion kernels) and on the host's CPU once. Each call ends with `python -m bench.issue_targets $OUT`
+# (every target: required, measured, met), which reads the files of both calls when $OUT holds them
+# (copy the first call's files there).
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 18}
@@ -592,11 +593,23 @@ elif [ "$PART" = 18 ]; then
     root=$(mktemp -d /tmp/e2e.XXXXXX)
     step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
     : > "$out/targets_e2e.txt"
-    for run in e1 e2 e3; do
-      e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}"
-      echo "run $run: $(sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^end to end' | tail -1)" >> "$out/targets_e2e.txt"
+    runs="e1 e2 e3"
+    if [ -n "${OVERLAY:-}" ]; then  # "o" runs between them: the overlay's files over a copy of this tree
+      rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$OVERLAY"/. /tmp/old/
+      PYTHONPATH=/tmp/site:/tmp/old step 240 "compile o" python3 -m aramvs.cli.main infer "$scene" \
+        --out "$root/compile_o" "${INFER[@]}" --views 0-1
+      runs="e1 o1 e2 o2 e3 o3"
+    fi
+    for run in $runs; do
+      pp=$PYTHONPATH; [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old
+      PYTHONPATH=$pp e2e "$run" "$run" "$root/$run" python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" \
+        "${INFER[@]}"
+      # the target's file holds this tree's runs only
+      [ "${run#e}" != "$run" ] && echo "run $run: $(sed -n "/^=== e2e $run:/,\$p" "$log" | grep -E '^end to end' \
+        | tail -1)" >> "$out/targets_e2e.txt"
     done
     cp "$root/e1/infer_log.jsonl" "$out/targets_infer_log_e1.jsonl" 2>/dev/null
+    [ -d "$root/o1" ] && agreement "$root/o1" "$root/e1"
     notf32=(python3 -c "import runpy, sys, torch
 torch.backends.cudnn.allow_tf32 = False
 torch.backends.cuda.matmul.allow_tf32 = False
