@@ -114,8 +114,8 @@
 # cost volume (bf16, channels-last) at every DTU and training case, both backends, forward and backward;
 # bench_pipeline bf16 (the DTU-setting network and the training step, both backends); the Tanks setting.
 # TARGETS=e2e (SCENE: a carried copy of dtu_scan24): `aramvs infer` Warp bf16 1280 end to end three times
-# after an untimed compile run (with OVERLAY=DIR, bench/make_overlay.sh, that tree's runs "o" alternate
-# with them); both float32 paths with TF32 off and their agreement (and Warp bf16's against the float32
+# after an untimed compile run (RUNS: other names; with OVERLAY=DIR, bench/make_overlay.sh, that tree's runs
+# "o" alternate with them); both float32 paths with TF32 off and their agreement (and Warp bf16's against the float32
 # torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the first compiles the
 # fusion kernels) and on the host's CPU once. Each call ends with `python -m bench.issue_targets $OUT`
 # (every target: required, measured, met), which reads the files of both calls when $OUT holds them
@@ -593,12 +593,12 @@ elif [ "$PART" = 18 ]; then
     root=$(mktemp -d /tmp/e2e.XXXXXX)
     step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
     : > "$out/targets_e2e.txt"
-    runs="e1 e2 e3"
+    runs=${RUNS:-e1 e2 e3}
     if [ -n "${OVERLAY:-}" ]; then  # "o" runs between them: the overlay's files over a copy of this tree
       rm -rf /tmp/old && mkdir -p /tmp/old && cp -r aramvs kernels bench /tmp/old/ && cp -r "$OVERLAY"/. /tmp/old/
       PYTHONPATH=/tmp/site:/tmp/old step 240 "compile o" python3 -m aramvs.cli.main infer "$scene" \
         --out "$root/compile_o" "${INFER[@]}" --views 0-1
-      runs="e1 o1 e2 o2 e3 o3"
+      runs=${RUNS:-e1 o1 e2 o2 e3 o3}
     fi
     for run in $runs; do
       pp=$PYTHONPATH; [ "${run#o}" != "$run" ] && pp=/tmp/site:/tmp/old
@@ -625,10 +625,11 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
       "${INFER[@]/#1280/1600}"
     : > "$out/targets_fuse.txt"
     for k in 1 2 cpu; do
-      dev=cuda; [ "$k" = cpu ] && dev=cpu
-      step $([ "$k" = cpu ] && echo 150 || echo 120) "fuse $k" python3 -m aramvs.cli.main fuse --depth "$root/b1600" --out "$root/fused_$k.ply" \
-        --backend warp --device $dev --no-progress --overwrite
-      echo "run $k: $(sed -n "/^=== fuse $k:/,\$p" "$log" | grep -E '^(fusion of|wrote)' | tr '\n' ' ')" \
+      # the CPU run: "auto" (this machine's Warp may have no CPU backend: the torch path then)
+      dev=cuda be=warp; [ "$k" = cpu ] && dev=cpu be=auto
+      step $([ "$k" = cpu ] && echo 150 || echo 120) "fuse $k" python3 -m aramvs.cli.main fuse --depth "$root/b1600" \
+        --out "$root/fused_$k.ply" --backend $be --device $dev --no-progress --overwrite
+      echo "run $k: backend $be, $(sed -n "/^=== fuse $k:/,\$p" "$log" | grep -E '^(fusion of|wrote)' | tr '\n' ' ')" \
         >> "$out/targets_fuse.txt"
     done ;;
   *) echo "TARGETS=$TARGETS: expected ops or e2e" | tee -a "$sum"; exit 2 ;;

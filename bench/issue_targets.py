@@ -151,7 +151,7 @@ def op_verdicts(small: dict | None, cv: dict | None, t: Targets) -> list[Verdict
 
 
 _E2E = re.compile(r"^run (\S+): .*?([0-9.]+) ms a view")
-_FUSE = re.compile(r"^run (\S+): .*fusion of (\d+) views on (\S+): ([0-9.]+) s")
+_FUSE = re.compile(r"^run (\S+): (?:backend (\S+), )?.*fusion of (\d+) views on (\S+): ([0-9.]+) s")
 
 
 def e2e_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
@@ -177,7 +177,8 @@ def fusion_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
         for line in path.read_text().splitlines():
             m = _FUSE.match(line)
             if m:
-                runs.append({"run": m.group(1), "views": int(m.group(2)), "device": m.group(3), "s": float(m.group(4))})
+                runs.append({"run": m.group(1), "backend": m.group(2) or "warp", "views": int(m.group(3)),
+                             "device": m.group(4), "s": float(m.group(5))})
     gpu = [r for r in runs if r["device"].startswith("cuda")]
     if not gpu:
         return Verdict(name, req, "", None), runs
@@ -185,7 +186,7 @@ def fusion_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
     parts = [f"{warm['s']:.2f} s ({warm['views']} views)"]
     if len(gpu) > 1:
         parts.append(f"first run {gpu[0]['s']:.2f} s")
-    parts += [f"CPU {r['s']:.2f} s" for r in runs if r["device"] == "cpu"]
+    parts += [f"CPU {r['s']:.2f} s (backend {r['backend']})" for r in runs if r["device"] == "cpu"]
     return Verdict(name, req, "; ".join(parts), warm["s"] < t.fusion_gpu_s), runs
 
 
@@ -240,7 +241,7 @@ def collect(out_dir: Path, cpu_pipeline: Path | None = None, t: Targets = Target
                                  "ms": r[key], "peak_mib": r.get(peak)})
     rows += [{"what": f"aramvs infer end to end, run {r['run']}", "backend": "warp", "ms": r["ms_per_view"],
               "peak_mib": None} for r in e2e_runs]
-    rows += [{"what": f"fusion, run {r['run']} on {r['device']}", "backend": "warp", "ms": 1000 * r["s"],
+    rows += [{"what": f"fusion, run {r['run']} on {r['device']}", "backend": r["backend"], "ms": 1000 * r["s"],
               "peak_mib": None} for r in fuse_runs]
     return dict(info, targets=[asdict(v) for v in verdicts], thresholds=asdict(t), rows=rows)
 

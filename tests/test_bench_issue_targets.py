@@ -49,10 +49,10 @@ def _write_round(d, *, warp_ms=44.0, torch_ms=104.0, peak=1514, train=(169.0, 11
     (d / "targets_e2e.txt").write_text("".join(
         f"run e{k}: end to end (opening the scene, reading images, network, writing files): 3.6 s, {ms} ms a view\n"
         for k, ms in enumerate(e2e, 1)))
-    runs = [("1", "cuda", fuse[0]), ("2", "cuda", fuse[1]), ("cpu", "cpu", fuse[2])]
+    runs = [("1", "warp", "cuda:0", fuse[0]), ("2", "warp", "cuda:0", fuse[1]), ("cpu", "auto", "cpu", fuse[2])]
     (d / "targets_fuse.txt").write_text("".join(
-        f"run {k}: wrote 46774034 points to /tmp/f_{k}.ply fusion of 49 views on {dev}: {s:.2f} s "
-        f"(reading the maps and images 1.02 s, writing masks and PLY 3.65 s) \n" for k, dev, s in runs))
+        f"run {k}: backend {be}, wrote 46774034 points to /tmp/f_{k}.ply fusion of 49 views on {dev}: {s:.2f} s "
+        f"(reading the maps and images 1.02 s, writing masks and PLY 3.65 s) \n" for k, be, dev, s in runs))
     agree = {"views": 49, "within_1": within, "within_3": 0.9995, "within_1_min_view": 0.9852,
              "within_1_median_view": 0.9992, "per_view": []}
     (d / "targets_agree_f32.json").write_text(json.dumps(agree))
@@ -78,7 +78,7 @@ class TestIssueTargets:
         by = {t["target"]: t["measured"] for t in rec["targets"]}
         assert by["network against torch (same AMP, layout)"].startswith("2.36x")
         assert by["`aramvs infer` end to end, 49 views of dtu_scan24 at 1280x960"].startswith("74 ms (runs: 74, 78, 71)")
-        assert by["fusion of the 1600x1216 depth maps on the GPU"] == "0.99 s (49 views); first run 2.32 s; CPU 40.10 s"
+        assert by["fusion of the 1600x1216 depth maps on the GPU"] == "0.99 s (49 views); first run 2.32 s; CPU 40.10 s (backend auto)"
         assert {"what", "backend", "ms", "peak_mib"} <= set(rec["rows"][0])
         assert any(r["what"] == "cost_volume dtu-stage2 bwd (bfloat16)" and r["ms"] == 11.0 for r in rec["rows"])
 
