@@ -119,7 +119,9 @@
 # torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the first compiles the
 # fusion kernels) and on the host's CPU once. Each call ends with `python -m bench.issue_targets $OUT`
 # (every target: required, measured, met), which reads the files of both calls when $OUT holds them
-# (copy the first call's files there).
+# (copy the first call's files there). TARGETS=amp (SCENE): how far bf16 moves the depth: torch bf16, Warp
+# bf16 and Warp float32 against torch float32 (TF32 off), and Warp bf16 against torch bf16, on all pixels and
+# on those of confidence >= 0.1 and >= 0.5 (bench/compare_depths.py --min-confidence).
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 18}
@@ -576,7 +578,7 @@ elif [ "$PART" = 17 ]; then
   fi
 elif [ "$PART" = 18 ]; then
   { echo "cores $(nproc), $(python3 --version 2>&1), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?')"; } | tee -a "$sum"
-  case ${TARGETS:?PART=18 needs TARGETS=ops or TARGETS=e2e} in
+  case ${TARGETS:?PART=18 needs TARGETS=ops, e2e or amp} in
   ops)
     step 150 "cuda parity" python3 bench/check_cuda.py --cases 2
     grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
@@ -632,7 +634,27 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
       echo "run $k: backend $be, $(sed -n "/^=== fuse $k:/,\$p" "$log" | grep -E '^(fusion of|wrote)' | tr '\n' ' ')" \
         >> "$out/targets_fuse.txt"
     done ;;
-  *) echo "TARGETS=$TARGETS: expected ops or e2e" | tee -a "$sum"; exit 2 ;;
+  amp)  # the agreement with float32 torch (TF32 off) of bf16 torch, bf16 Warp and float32 Warp, on all pixels
+    # and on those of confidence >= 0.1 (fusion's default threshold) and >= 0.5; and bf16 Warp against bf16 torch
+    scene=${1:?TARGETS=amp needs the scene}
+    root=$(mktemp -d /tmp/amp.XXXXXX)
+    notf32=(python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+sys.argv = ['aramvs'] + sys.argv[1:]
+runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
+    common=(--num-src 6 --planes dtu_test --max-size 1280 --no-progress)
+    step 150 "float32 torch" "${notf32[@]}" infer "$scene" --out "$root/f32_torch" --backend torch --amp off "${common[@]}"
+    step 150 "bf16 torch" python3 -m aramvs.cli.main infer "$scene" --out "$root/bf16_torch" --backend torch --amp bf16 \
+      "${common[@]}"
+    step 240 "bf16 warp" python3 -m aramvs.cli.main infer "$scene" --out "$root/bf16_warp" "${INFER[@]}"
+    step 150 "float32 warp" "${notf32[@]}" infer "$scene" --out "$root/f32_warp" --backend warp --amp off "${common[@]}"
+    for pair in f32_torch:bf16_torch f32_torch:bf16_warp f32_torch:f32_warp bf16_torch:bf16_warp; do
+      a=${pair%%:*} b=${pair#*:}
+      python3 -m bench.compare_depths "$root/$a" "$root/$b" --min-confidence 0,0.1,0.5 \
+        --json "$out/amp_${b}_vs_$a.json" 2>&1 | sed "s#$root/##g" >> "$sum"
+    done ;;
+  *) echo "TARGETS=$TARGETS: expected ops, e2e or amp" | tee -a "$sum"; exit 2 ;;
   esac
   python3 -m bench.issue_targets "$out" --json "$out/targets_record.json" >> "$sum" 2>&1
 else

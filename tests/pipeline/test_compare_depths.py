@@ -48,3 +48,37 @@ class TestCompareDepths:
         first.unlink()
         with pytest.raises(SystemExit, match=first.name):
             compare(ref, other)
+
+    def test_min_confidence_counts_only_confident_reference_pixels(self, scene, tmp_path, capsys):
+        ref = exact_depth_folder(scene, tmp_path / "a")
+        other = exact_depth_folder(scene, tmp_path / "b")
+        names = sorted(p.name for p in (ref / "depth_est").glob("*.pfm"))
+        d = read_pfm(other / "depth_est" / names[0]).astype(np.float32)
+        valid = np.isfinite(d) & (d > 0)
+        lo, hi = np.percentile(d[valid], [1, 99])
+        step = (hi * 1.05 - lo * 0.95) / 128
+        # the left half of view 0 is wrong by 2 intervals, and the reference is unsure there
+        bad = np.zeros_like(valid)
+        bad[:, : d.shape[1] // 2] = True
+        write_pfm(other / "depth_est" / names[0], np.where(bad, d + 2 * step, d))
+        write_pfm(ref / "confidence" / names[0], np.where(bad, 0.2, 0.9).astype(np.float32))
+        plain, loose, strict = (compare(ref, other, c) for c in (0.0, 0.1, 0.5))
+        assert plain["within_1"] < 1 and loose["within_1"] == plain["within_1"] and loose["kept"] == 1.0
+        assert strict["within_1"] == 1.0 and strict["within_1_min_view"] == 1.0
+        n_valid = sum(v["pixels"] for v in plain["per_view"])
+        assert strict["kept"] == pytest.approx(1 - int((bad & valid).sum()) / n_valid)
+        assert main([str(ref), str(other), "--min-confidence", "0,0.5", "--json", str(tmp_path / "r.json")]) == 0
+        printed = capsys.readouterr().out.splitlines()
+        assert len(printed) == 2 and "pixels of confidence >= 0.5" in printed[1] and "within 1 interval 100.00 %" in printed[1]
+        assert [r["min_confidence"] for r in json.loads((tmp_path / "r.json").read_text())] == [0.0, 0.5]
+
+    def test_min_confidence_bad_values_and_missing_maps(self, scene, tmp_path):
+        ref = exact_depth_folder(scene, tmp_path / "a")
+        for bad in ("x", "1.5", ""):
+            with pytest.raises(SystemExit, match="2"):
+                main([str(ref), str(ref), "--min-confidence", bad])
+        first = sorted((ref / "confidence").glob("*.pfm"))[0]
+        first.unlink()
+        assert compare(ref, ref)["within_1"] == 1.0  # no threshold: confidence not read
+        with pytest.raises(SystemExit, match=first.name):
+            compare(ref, ref, 0.5)
