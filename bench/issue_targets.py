@@ -154,14 +154,16 @@ _E2E = re.compile(r"^run (\S+): .*?([0-9.]+) ms a view")
 _FUSE = re.compile(r"^run (\S+): (?:backend (\S+), )?.*fusion of (\d+) views on (\S+): ([0-9.]+) s")
 
 
+def _matches(path: Path, rx: re.Pattern) -> list[re.Match]:
+    """The lines of ``path`` that ``rx`` matches (none where the file is missing)."""
+    if not path.is_file():
+        return []
+    return [m for m in map(rx.match, path.read_text().splitlines()) if m]
+
+
 def e2e_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
     name, req = "`aramvs infer` end to end, 49 views of dtu_scan24 at 1280x960", f"<= {t.e2e_ms_per_view:g} ms a view"
-    runs = []
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            m = _E2E.match(line)
-            if m:
-                runs.append({"run": m.group(1), "ms_per_view": float(m.group(2))})
+    runs = [{"run": m.group(1), "ms_per_view": float(m.group(2))} for m in _matches(path, _E2E)]
     if not runs:
         return Verdict(name, req, "", None), runs
     ms = [r["ms_per_view"] for r in runs]
@@ -172,13 +174,8 @@ def e2e_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
 
 def fusion_verdict(path: Path, t: Targets) -> tuple[Verdict, list[dict]]:
     name, req = "fusion of the 1600x1216 depth maps on the GPU", f"< {t.fusion_gpu_s:g} s (kernels compiled)"
-    runs = []
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            m = _FUSE.match(line)
-            if m:
-                runs.append({"run": m.group(1), "backend": m.group(2) or "warp", "views": int(m.group(3)),
-                             "device": m.group(4), "s": float(m.group(5))})
+    runs = [{"run": m.group(1), "backend": m.group(2) or "warp", "views": int(m.group(3)), "device": m.group(4),
+             "s": float(m.group(5))} for m in _matches(path, _FUSE)]
     gpu = [r for r in runs if r["device"].startswith("cuda")]
     if not gpu:
         return Verdict(name, req, "", None), runs
@@ -271,9 +268,9 @@ def main(argv=None) -> int:
     record = collect(args.out_dir, args.cpu_pipeline)
     print(table(record))
     if args.json:
-        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
-        tmp.write_text(json.dumps(record, indent=1) + "\n")
-        tmp.replace(args.json)
+        from aramvs.fsutil import write_text_atomic
+
+        write_text_atomic(args.json, json.dumps(record, indent=1) + "\n")
     return 0
 
 

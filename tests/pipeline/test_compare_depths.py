@@ -11,6 +11,16 @@ from bench.compare_depths import compare, main
 from _pipelinefixtures import exact_depth_folder
 
 
+def _first_view(folder):
+    """(the folder's map names, its first depth map, the map's valid pixels, its depth interval
+    by the comparison's rule)."""
+    names = sorted(p.name for p in (folder / "depth_est").glob("*.pfm"))
+    d = read_pfm(folder / "depth_est" / names[0]).astype(np.float32)
+    valid = np.isfinite(d) & (d > 0)
+    lo, hi = np.percentile(d[valid], [1, 99])
+    return names, d, valid, (hi * 1.05 - lo * 0.95) / 128
+
+
 class TestCompareDepths:
     def test_identical_folders_agree_everywhere(self, scene, tmp_path):
         ref = exact_depth_folder(scene, tmp_path / "a")
@@ -20,11 +30,7 @@ class TestCompareDepths:
     def test_shifted_view_and_nan_pixels_count_as_disagreement(self, scene, tmp_path):
         ref = exact_depth_folder(scene, tmp_path / "a")
         other = exact_depth_folder(scene, tmp_path / "b")
-        names = sorted(p.name for p in (ref / "depth_est").glob("*.pfm"))
-        d = read_pfm(other / "depth_est" / names[0]).astype(np.float32)
-        valid = np.isfinite(d) & (d > 0)
-        lo, hi = np.percentile(d[valid], [1, 99])
-        step = (hi * 1.05 - lo * 0.95) / 128
+        names, d, valid, step = _first_view(other)
         write_pfm(other / "depth_est" / names[0], d + 2 * step)  # 2 intervals off: outside 1, inside 3
         d1 = read_pfm(other / "depth_est" / names[1]).astype(np.float32)
         rows = np.argwhere(np.isfinite(d1) & (d1 > 0))[:100]
@@ -52,11 +58,7 @@ class TestCompareDepths:
     def test_min_confidence_counts_only_confident_reference_pixels(self, scene, tmp_path, capsys):
         ref = exact_depth_folder(scene, tmp_path / "a")
         other = exact_depth_folder(scene, tmp_path / "b")
-        names = sorted(p.name for p in (ref / "depth_est").glob("*.pfm"))
-        d = read_pfm(other / "depth_est" / names[0]).astype(np.float32)
-        valid = np.isfinite(d) & (d > 0)
-        lo, hi = np.percentile(d[valid], [1, 99])
-        step = (hi * 1.05 - lo * 0.95) / 128
+        names, d, valid, step = _first_view(other)
         # the left half of view 0 is wrong by 2 intervals, and the reference is unsure there
         bad = np.zeros_like(valid)
         bad[:, : d.shape[1] // 2] = True
