@@ -99,7 +99,9 @@ def main(argv=None) -> int:
               f"(worst view {100 * r['within_1_min_view']:.2f} %, median {100 * r['within_1_median_view']:.2f} %), "
               f"within 3 {100 * r['within_3']:.2f} %")
     if args.json:
-        args.json.write_text(json.dumps(results[0] if len(results) == 1 else results, indent=1) + "\n")
+        from aramvs.fsutil import write_text_atomic
+
+        write_text_atomic(args.json, json.dumps(results[0] if len(results) == 1 else results, indent=1) + "\n")
     return 0
 
 

@@ -115,13 +115,14 @@
 # bench_pipeline bf16 (the DTU-setting network and the training step, both backends); the Tanks setting.
 # TARGETS=e2e (SCENE: a carried copy of dtu_scan24): `aramvs infer` Warp bf16 1280 end to end three times
 # after an untimed compile run (RUNS: other names; with OVERLAY=DIR, bench/make_overlay.sh, that tree's runs
-# "o" alternate with them); both float32 paths with TF32 off and their agreement (and Warp bf16's against the float32
-# torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the first compiles the
-# fusion kernels) and on the host's CPU once. Each call ends with `python -m bench.issue_targets $OUT`
-# (every target: required, measured, met), which reads the files of both calls when $OUT holds them
-# (copy the first call's files there). TARGETS=amp (SCENE): how far bf16 moves the depth: torch bf16, Warp
-# bf16 and Warp float32 against torch float32 (TF32 off), and Warp bf16 against torch bf16, on all pixels and
-# on those of confidence >= 0.1 and >= 0.5 (bench/compare_depths.py --min-confidence).
+# "o" alternate with them); both float32 paths with TF32 off and their agreement (and Warp bf16's against
+# the float32 torch path); Warp bf16 at 1600 and `aramvs fuse` of those maps on the GPU twice (the first
+# compiles the fusion kernels) and on the host's CPU once. Each of these two calls ends with
+# `python -m bench.issue_targets $OUT` (every target: required, measured, met), which reads the files of
+# both calls when $OUT holds them (copy the first call's files there). TARGETS=amp (SCENE): how far bf16
+# moves the depth: torch bf16, Warp bf16 and Warp float32 against torch float32 (TF32 off), and Warp bf16
+# against torch bf16, on all pixels and on those of confidence >= 0.1 and >= 0.5
+# (bench/compare_depths.py --min-confidence).
 # Outputs in $OUT (JSON per step, logs); the summary ($OUT/round<PART>_summary.txt) is printed last.
 set -uo pipefail
 NAME=round${PART:?PART=1 to 11 or 13 to 18}
@@ -154,6 +155,12 @@ for sub, ext in (("depth_est", "pfm"), ("confidence", "pfm"), ("images", "png"))
 PY
 }
 INFER=(--backend warp --amp bf16 --num-src 6 --planes dtu_test --max-size 1280 --no-progress)
+# `aramvs ARGS...` with TF32 off in cuDNN and cuBLAS (float32 as it is): "${notf32[@]}" infer SCENE ...
+notf32=(python3 -c "import runpy, sys, torch
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
+sys.argv = ['aramvs'] + sys.argv[1:]
+runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
 if [ "$PART" = 1 ]; then
   step 120 "cuda parity" python3 bench/check_cuda.py --cases 2
   grep -E 'MISMATCH|cuda parity' "$log" >> "$sum"
@@ -424,11 +431,6 @@ elif [ "$PART" = 14 ]; then
   scene=${1:?PART=14 needs the scene}
   root=$(mktemp -d /tmp/e2e.XXXXXX)
   step 240 "compile" python3 -m aramvs.cli.main infer "$scene" --out "$root/compile" "${INFER[@]}" --views 0-1
-  notf32=(python3 -c "import runpy, sys, torch
-torch.backends.cudnn.allow_tf32 = False
-torch.backends.cuda.matmul.allow_tf32 = False
-sys.argv = ['aramvs'] + sys.argv[1:]
-runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
   for run in ${RUNS:-n1 f1 n2 f2 n3 f3} e1 r1; do
     cmd=(python3 -m aramvs.cli.main infer "$scene" --out "$root/$run" "${INFER[@]}")
     case $run in
@@ -612,12 +614,7 @@ elif [ "$PART" = 18 ]; then
     done
     cp "$root/e1/infer_log.jsonl" "$out/targets_infer_log_e1.jsonl" 2>/dev/null
     [ -d "$root/o1" ] && agreement "$root/o1" "$root/e1"
-    notf32=(python3 -c "import runpy, sys, torch
-torch.backends.cudnn.allow_tf32 = False
-torch.backends.cuda.matmul.allow_tf32 = False
-sys.argv = ['aramvs'] + sys.argv[1:]
-runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
-    for b in torch warp; do
+      for b in torch warp; do
       step 150 "float32 $b" "${notf32[@]}" infer "$scene" --out "$root/f32_$b" --backend $b --amp off --num-src 6 \
         --planes dtu_test --max-size 1280 --no-progress
     done
@@ -638,12 +635,7 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
     # and on those of confidence >= 0.1 (fusion's default threshold) and >= 0.5; and bf16 Warp against bf16 torch
     scene=${1:?TARGETS=amp needs the scene}
     root=$(mktemp -d /tmp/amp.XXXXXX)
-    notf32=(python3 -c "import runpy, sys, torch
-torch.backends.cudnn.allow_tf32 = False
-torch.backends.cuda.matmul.allow_tf32 = False
-sys.argv = ['aramvs'] + sys.argv[1:]
-runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
-    common=(--num-src 6 --planes dtu_test --max-size 1280 --no-progress)
+      common=(--num-src 6 --planes dtu_test --max-size 1280 --no-progress)
     step 150 "float32 torch" "${notf32[@]}" infer "$scene" --out "$root/f32_torch" --backend torch --amp off "${common[@]}"
     step 150 "bf16 torch" python3 -m aramvs.cli.main infer "$scene" --out "$root/bf16_torch" --backend torch --amp bf16 \
       "${common[@]}"
@@ -656,7 +648,7 @@ runpy.run_module('aramvs.cli.main', run_name='__main__', alter_sys=True)")
     done ;;
   *) echo "TARGETS=$TARGETS: expected ops, e2e or amp" | tee -a "$sum"; exit 2 ;;
   esac
-  python3 -m bench.issue_targets "$out" --json "$out/targets_record.json" >> "$sum" 2>&1
+  [ "$TARGETS" = amp ] || python3 -m bench.issue_targets "$out" --json "$out/targets_record.json" >> "$sum" 2>&1
 else
   scene=${1:?PART=2 needs the scene}
   for k in 1 2; do
