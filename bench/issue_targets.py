@@ -73,6 +73,12 @@ def _pairs(rows: list[dict], key) -> dict:
     return out
 
 
+def _fastest_pair(pairs: dict) -> dict | None:
+    """Of the ``{backend: row}`` groups holding both backends, the one where Warp is fastest."""
+    both = [v for v in pairs.values() if "warp" in v and "torch" in v]
+    return min(both, key=lambda v: v["warp"]["ms"]) if both else None
+
+
 def network_verdicts(pipe: dict | None, t: Targets) -> list[Verdict]:
     """The DTU-setting network (warm, synchronised, features included) and the training step."""
     names = ("network at the DTU setting", "network peak memory", "network against torch (same AMP, layout)",
@@ -82,31 +88,25 @@ def network_verdicts(pipe: dict | None, t: Targets) -> list[Verdict]:
     if pipe is None:
         return [Verdict(n, r, "", None) for n, r in zip(names, reqs)]
     rows = pipe["rows"]
-    inf = _pairs([r for r in rows if r["what"].startswith("infer 1280x960")],
-                 lambda r: (r["what"], r["amp"], r["channels_last"]))
-    both = [(k, v) for k, v in inf.items() if "warp" in v and "torch" in v]
-    out = []
-    if both:
-        k, v = min(both, key=lambda kv: kv[1]["warp"]["ms"])
+    v = _fastest_pair(_pairs([r for r in rows if r["what"].startswith("infer 1280x960")],
+                             lambda r: (r["what"], r["amp"], r["channels_last"])))
+    if v is not None:
         w, tr = v["warp"], v["torch"]
         setting = f"{w['amp']}, channels-last {w['channels_last']}"
-        out += [Verdict(names[0], f"<= {t.network_ms:g} ms", f"{w['ms']:.1f} ms ({setting})", w["ms"] <= t.network_ms),
-                Verdict(names[1], f"<= {t.network_peak_mib:g} MiB", f"{w['peak_mib']} MiB",
-                        w["peak_mib"] <= t.network_peak_mib),
-                Verdict(names[2], f">= {t.network_vs_torch:g}x", f"{tr['ms'] / w['ms']:.2f}x ({tr['ms']:.1f} ms torch)",
-                        tr["ms"] / w["ms"] >= t.network_vs_torch)]
+        out = [Verdict(names[0], reqs[0], f"{w['ms']:.1f} ms ({setting})", w["ms"] <= t.network_ms),
+               Verdict(names[1], reqs[1], f"{w['peak_mib']} MiB", w["peak_mib"] <= t.network_peak_mib),
+               Verdict(names[2], reqs[2], f"{tr['ms'] / w['ms']:.2f}x ({tr['ms']:.1f} ms torch)",
+                       tr["ms"] / w["ms"] >= t.network_vs_torch)]
     else:
-        out += [Verdict(n, r, "no inference row of both backends", None) for n, r in zip(names[:3], reqs)]
-    trn = _pairs([r for r in rows if r["what"].startswith("train step") and r["amp"] == "bf16"],
-                 lambda r: (r["what"], r["channels_last"]))
-    both = [(k, v) for k, v in trn.items() if "warp" in v and "torch" in v]
-    if both:
-        k, v = min(both, key=lambda kv: kv[1]["warp"]["ms"])
+        out = [Verdict(n, r, "no inference row of both backends", None) for n, r in zip(names[:3], reqs)]
+    v = _fastest_pair(_pairs([r for r in rows if r["what"].startswith("train step") and r["amp"] == "bf16"],
+                             lambda r: (r["what"], r["channels_last"])))
+    if v is not None:
         ratio = v["torch"]["ms"] / v["warp"]["ms"]
-        out.append(Verdict(names[3], f">= {t.train_vs_torch:g}x",
-                           f"{ratio:.2f}x ({v['torch']['ms']:.1f} / {v['warp']['ms']:.1f} ms)", ratio >= t.train_vs_torch))
+        out.append(Verdict(names[3], reqs[3], f"{ratio:.2f}x ({v['torch']['ms']:.1f} / {v['warp']['ms']:.1f} ms)",
+                           ratio >= t.train_vs_torch))
     else:
-        out.append(Verdict(names[3], f">= {t.train_vs_torch:g}x", "no bf16 training rows of both backends", None))
+        out.append(Verdict(names[3], reqs[3], "no bf16 training rows of both backends", None))
     return out
 
 
